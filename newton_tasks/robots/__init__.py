@@ -1,0 +1,1 @@
+"""Robots built in code (no downloaded assets)."""

@@ -1,0 +1,1 @@
+"""The task implementations; ids are registered in ``newton_tasks.registry``."""

@@ -1,0 +1,438 @@
+"""``NewtonVecEnv``: many worlds of one Newton model as a Stable-Baselines3 ``VecEnv``.
+
+All per-world work runs on the simulation device; one env step (actions, physics substeps,
+events, rewards, observations, automatic reset of the worlds that ended) is one Warp graph
+replay. The public ``step``/``reset`` speak numpy, as SB3 expects; ``step_torch``/``reset_torch``
+return torch tensors on the simulation device without host synchronisation.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Sequence
+from contextlib import contextmanager
+from typing import Any
+
+import gymnasium as gym
+import newton
+import numpy as np
+import torch
+import warp as wp
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+
+from .degradation import Degradation, resolve_degradation
+from .randomization import resolve_randomization
+from .registry import get_task_class
+from .task import Sim, Task
+
+TorchObs = dict[str, torch.Tensor]
+
+
+@wp.kernel
+def _end_step_kernel(
+    reward: wp.array[float], progress: wp.array[float], terminated: wp.array[wp.bool],
+    actions: wp.array2d[float], episode_steps: int,
+    ep_length: wp.array[wp.int32], ep_return: wp.array[float], ep_progress: wp.array[float],
+    truncated: wp.array[wp.bool], done: wp.array[wp.bool],
+    final_return: wp.array[float], final_length: wp.array[wp.int32], final_progress: wp.array[float],
+    last_actions: wp.array2d[float],
+):
+    w = wp.tid()
+    length = ep_length[w] + 1
+    ret = ep_return[w] + reward[w]
+    prog = ep_progress[w] + progress[w]
+    ep_length[w] = length
+    ep_return[w] = ret
+    ep_progress[w] = prog
+    ended = terminated[w] or length >= episode_steps
+    truncated[w] = length >= episode_steps and not terminated[w]
+    done[w] = ended
+    if ended:
+        final_return[w] = ret
+        final_length[w] = length
+        final_progress[w] = prog / float(length)
+    for i in range(actions.shape[1]):
+        last_actions[w, i] = actions[w, i]
+
+
+@wp.kernel
+def _begin_episode_kernel(mask: wp.array[wp.bool], ep_length: wp.array[wp.int32], ep_return: wp.array[float],
+                          ep_progress: wp.array[float], last_actions: wp.array2d[float]):
+    w = wp.tid()
+    if not mask[w]:
+        return
+    ep_length[w] = 0
+    ep_return[w] = 0.0
+    ep_progress[w] = 0.0
+    for i in range(last_actions.shape[1]):
+        last_actions[w, i] = 0.0
+
+
+@wp.kernel
+def _copy_rows_kernel(src: wp.array2d[float], dst: wp.array2d[float]):
+    w, i = wp.tid()
+    dst[w, i] = src[w, i]
+
+
+def default_device() -> str:
+    """``"cuda"`` when Warp sees a GPU, else ``"cpu"``."""
+    return "cuda" if wp.get_cuda_device_count() > 0 else "cpu"
+
+
+class NewtonVecEnv(VecEnv):
+    """A :class:`~newton_tasks.task.Task` simulated in ``task.num_worlds`` worlds, as an SB3 ``VecEnv``.
+
+    Args:
+        task: the task (not yet set up); the env builds its model and solver.
+        degradation: name of a failure mode of the task applied to every world, or ``None``.
+        render_mode: ``"rgb_array"`` or ``None``.
+        capture_graph: record one env step in a Warp graph (CUDA graph on GPU, replay on CPU).
+    """
+
+    def __init__(self, task: Task, degradation: str | None = None, render_mode: str | None = None,
+                 capture_graph: bool = True):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.task = task
+        self.render_mode = render_mode
+        self.render_world = 0
+        self.sim_device = wp.get_device(task.device)
+        self.device = wp.device_to_torch(self.sim_device)
+        self._build()
+        W = task.num_worlds
+        observation_space = gym.spaces.Dict({
+            k: gym.spaces.Box(-np.inf, np.inf, (n,), np.float32) for k, n in task.observation_sizes.items()
+        })
+        action_space = gym.spaces.Box(-1.0, 1.0, (task.action_dim,), np.float32)
+        super().__init__(W, observation_space, action_space)
+        self._allocate_buffers()
+        self._renderer = None
+        self._infos: list[dict[str, Any]] = [{} for _ in range(W)]
+        self._ended_last_step = np.zeros(W, dtype=bool)
+        self._pending_actions: np.ndarray | None = None
+        self._t_start = time.time()
+        self._graph = None
+        self.set_degradation(degradation)
+        if capture_graph:
+            self._capture()
+
+    # ---------------------------------------------------------------- construction
+    def _build(self) -> None:
+        task = self.task
+        template = task.create_builder()
+        task.build_template(template)
+        scene = task.create_builder()
+        scene.replicate(template, copy_count=task.num_worlds)
+        task.build_scene(scene)
+        model = scene.finalize(device=self.sim_device)
+        solver = task.create_solver(model)
+        self._state = model.state()
+        self._scratch = model.state()
+        control = model.control()
+        newton.eval_fk(model, model.joint_q, model.joint_qd, self._state)
+        self._pipeline = None
+        contacts = None
+        if task.uses_collision_pipeline:
+            self._pipeline = newton.CollisionPipeline(model)
+            contacts = self._pipeline.contacts()
+        self.model = model
+        task.setup(Sim(model=model, solver=solver, state=self._state, control=control, contacts=contacts,
+                       num_worlds=task.num_worlds, device=self.sim_device))
+
+    def _allocate_buffers(self) -> None:
+        W, dev = self.num_envs, self.sim_device
+        self._all = wp.full(W, True, dtype=wp.bool, device=dev)
+        self._ep_length = wp.zeros(W, dtype=wp.int32, device=dev)
+        self._ep_return = wp.zeros(W, dtype=float, device=dev)
+        self._ep_progress = wp.zeros(W, dtype=float, device=dev)
+        self._truncated = wp.zeros(W, dtype=wp.bool, device=dev)
+        self._done = wp.zeros(W, dtype=wp.bool, device=dev)
+        self._final_return = wp.zeros(W, dtype=float, device=dev)
+        self._final_length = wp.zeros(W, dtype=wp.int32, device=dev)
+        self._final_progress = wp.zeros(W, dtype=float, device=dev)
+        self._terminal_obs = {k: wp.zeros_like(v) for k, v in self.task.obs.items()}
+        t = wp.to_torch
+        self._actions_t = t(self.task.actions)
+        self._obs_t = {k: t(v) for k, v in self.task.obs.items()}
+        self._terminal_obs_t = {k: t(v) for k, v in self._terminal_obs.items()}
+        self._reward_t, self._progress_t = t(self.task.reward), t(self.task.progress)
+        self._terminated_t, self._truncated_t, self._done_t = t(self.task.terminated), t(self._truncated), t(self._done)
+        self._final_t = {"r": t(self._final_return), "l": t(self._final_length), "progress": t(self._final_progress)}
+
+    def _capture(self) -> None:
+        """Warm up (compiles and loads every kernel), record one env step, then restore the seed."""
+        self._reset_device(self._all)
+        self._step_device()
+        with self._ordered_with_torch(), wp.ScopedCapture(device=self.sim_device) as capture:
+            self._step_device()
+        self._graph = capture.graph
+        self.task.reseed(self.task.seed)
+
+    # ---------------------------------------------------------------- device work
+    def _simulate(self) -> None:
+        task, sim = self.task, self.task.sim
+        dt = task.config.solver_dt
+        state, scratch = self._state, self._scratch
+        for _ in range(task.config.solver_steps):
+            task.pre_substep(state)
+            if self._pipeline is not None:
+                self._pipeline.collide(state, sim.contacts)
+            sim.solver.step(state, scratch, sim.control, sim.contacts, dt)
+            state, scratch = scratch, state
+        if state is not self._state:  # odd number of solver steps: graph replays must start from self._state
+            self._state.assign(state)
+
+    def _reset_device(self, mask: wp.array) -> None:
+        self.task.reset(mask)
+        wp.launch(_begin_episode_kernel, dim=self.num_envs, device=self.sim_device,
+                  inputs=[mask, self._ep_length, self._ep_return, self._ep_progress, self.task.last_actions])
+        self.task.observe()
+
+    def _step_device(self) -> None:
+        """One env step on the device: everything but the solver notification that MuJoCo resets need."""
+        task = self.task
+        task.randomizer.step(self._state)
+        task.apply_actions()
+        self._simulate()
+        task.post_physics()
+        task.evaluate()
+        wp.launch(_end_step_kernel, dim=self.num_envs, device=self.sim_device, inputs=[
+            task.reward, task.progress, task.terminated, task.actions, task.config.episode_steps,
+            self._ep_length, self._ep_return, self._ep_progress,
+            self._truncated, self._done, self._final_return, self._final_length, self._final_progress,
+            task.last_actions,
+        ])
+        task.observe()
+        for k, v in task.obs.items():
+            wp.launch(_copy_rows_kernel, dim=v.shape, device=self.sim_device, inputs=[v, self._terminal_obs[k]])
+        if not task.reset_notifies_solver:
+            self._reset_device(self._done)
+
+    def _run_step(self) -> None:
+        with self._ordered_with_torch():
+            if self._graph is not None:
+                wp.capture_launch(self._graph)
+            else:
+                self._step_device()
+            if self.task.reset_notifies_solver and bool(self._done_t.any()):
+                self._reset_device(self._done)
+                self.task.sim.solver.notify_model_changed(self.task.randomization.model_flags)
+
+    @contextmanager
+    def _ordered_with_torch(self):
+        """On CUDA, run the sim's stream after torch's current stream and torch's after it (no host sync)."""
+        if not self.sim_device.is_cuda:
+            yield
+            return
+        torch_stream = wp.stream_from_torch(torch.cuda.current_stream(self.device))
+        sim_stream = wp.get_stream(self.sim_device)
+        sim_stream.wait_stream(torch_stream)
+        yield
+        torch_stream.wait_stream(sim_stream)
+
+    # ---------------------------------------------------------------- torch fast path
+    def reset_torch(self) -> TorchObs:
+        """Reset every world; observations as tensors on :attr:`device`."""
+        self._apply_pending_seed()
+        with self._ordered_with_torch():
+            self._reset_device(self._all)
+            if self.task.reset_notifies_solver:
+                self.task.sim.solver.notify_model_changed(self.task.randomization.model_flags)
+        self._t_start = time.time()
+        return {k: v.clone() for k, v in self._obs_t.items()}
+
+    def step_torch(self, actions: torch.Tensor) -> tuple[TorchObs, torch.Tensor, torch.Tensor, torch.Tensor,
+                                                         dict[str, Any]]:
+        """One env step with torch tensors on :attr:`device`, auto-resetting the worlds that ended.
+
+        Returns ``(obs, reward, terminated, truncated, info)``; ``obs`` is the first observation of
+        the new episode in worlds that ended, whose last observation is in
+        ``info["terminal_observation"]`` (full ``(W, ...)`` tensors, valid in those rows).
+        ``info["progress"]`` is the (W,) task progress and ``info["episode"]`` holds (W,) tensors
+        ``r``, ``l``, ``progress`` valid in the rows that ended.
+        """
+        if not isinstance(actions, torch.Tensor):
+            raise TypeError(f"step_torch expects a torch.Tensor, got {type(actions).__name__}")
+        self._check_action_shape(tuple(actions.shape))
+        self._actions_t.copy_(actions)
+        if not bool(torch.isfinite(self._actions_t).all()):
+            raise ValueError("actions contain NaN or inf")
+        self._run_step()
+        info = {
+            "terminal_observation": {k: v.clone() for k, v in self._terminal_obs_t.items()},
+            "progress": self._progress_t.clone(),
+            "episode": {k: v.clone() for k, v in self._final_t.items()},
+        }
+        obs = {k: v.clone() for k, v in self._obs_t.items()}
+        return obs, self._reward_t.clone(), self._terminated_t.clone(), self._truncated_t.clone(), info
+
+    # ---------------------------------------------------------------- SB3 VecEnv
+    def reset(self) -> dict[str, np.ndarray]:
+        obs = self.reset_torch()
+        self._ended_last_step[:] = True  # clears terminal entries of the previous episodes
+        self._reset_seeds()
+        self._reset_options()
+        return {k: v.cpu().numpy() for k, v in obs.items()}
+
+    def step_async(self, actions: np.ndarray) -> None:
+        actions = np.asarray(actions, dtype=np.float32)
+        self._check_action_shape(actions.shape)
+        if not np.isfinite(actions).all():
+            raise ValueError("actions contain NaN or inf")
+        self._pending_actions = actions
+
+    def step_wait(self) -> VecEnvStepReturn:
+        if self._pending_actions is None:
+            raise RuntimeError("step_wait() called without step_async()")
+        self._actions_t.copy_(torch.from_numpy(self._pending_actions))
+        self._pending_actions = None
+        self._run_step()
+        obs = {k: v.cpu().numpy().copy() for k, v in self._obs_t.items()}
+        reward = self._reward_t.cpu().numpy().copy()
+        done = self._done_t.cpu().numpy().copy()
+        self._fill_infos(done)
+        return obs, reward, done, self._infos
+
+    def _fill_infos(self, done: np.ndarray) -> None:
+        """Per-world infos, reusing the dicts: progress always, terminal entries only where an episode ended."""
+        infos = self._infos
+        for w in np.flatnonzero(self._ended_last_step):
+            for key in ("terminal_observation", "TimeLimit.truncated", "episode"):
+                infos[w].pop(key, None)
+        for info, p in zip(infos, self._progress_t.cpu().numpy().tolist()):
+            info["progress"] = p
+        ended = np.flatnonzero(done)
+        if ended.size:
+            terminal = {k: v.cpu().numpy()[ended] for k, v in self._terminal_obs_t.items()}
+            truncated = self._truncated_t.cpu().numpy()[ended].tolist()
+            final = {k: v.cpu().numpy()[ended].tolist() for k, v in self._final_t.items()}
+            t = round(time.time() - self._t_start, 6)
+            for j, w in enumerate(ended.tolist()):
+                info = infos[w]
+                info["terminal_observation"] = {k: v[j] for k, v in terminal.items()}
+                info["TimeLimit.truncated"] = truncated[j]
+                info["episode"] = {"r": final["r"][j], "l": final["l"][j], "t": t, "progress": final["progress"][j]}
+        self._ended_last_step = done
+
+    def _check_action_shape(self, shape: tuple[int, ...]) -> None:
+        expected = (self.num_envs, self.task.action_dim)
+        if tuple(shape) != expected:
+            raise ValueError(f"actions must have shape {expected} (num_envs, action_dim), got {tuple(shape)}")
+
+    def _apply_pending_seed(self) -> None:
+        if self._seeds[0] is not None:
+            self.task.reseed(int(self._seeds[0]))
+
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Seed the next :meth:`reset`: every world's random stream restarts from ``seed`` and its index."""
+        if seed is None:
+            seed = int(np.random.randint(0, 2**31 - 1))
+        self._seeds = [seed + i for i in range(self.num_envs)]
+        return self._seeds
+
+    # ---------------------------------------------------------------- degradations, attributes
+    @property
+    def control_dt(self) -> float:
+        """Seconds of simulated time per env step."""
+        return self.task.config.control_dt
+
+    @property
+    def degradation(self) -> Degradation | None:
+        """The failure mode applied now, or ``None``."""
+        return self.task.degradation
+
+    def set_degradation(self, name: str | Degradation | None, worlds: Iterable[int] | None = None) -> None:
+        """Apply the task's failure mode ``name`` (``None``: nominal) to ``worlds`` (default: all), now."""
+        degradation = resolve_degradation(self.task.degradations, name, self.task.task_id)
+        mask = np.ones(self.num_envs, dtype=bool)
+        if worlds is not None:
+            mask[:] = False
+            mask[self._indices(worlds)] = True
+        self.task.apply_degradation(degradation, mask)
+        self.task.degradation = degradation
+
+    def _indices(self, indices: VecEnvIndices | Iterable[int]) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        if isinstance(indices, int):
+            indices = [indices]
+        indices = [int(i) for i in indices]
+        bad = [i for i in indices if not 0 <= i < self.num_envs]
+        if bad:
+            raise IndexError(f"world indices {bad} out of range for {self.num_envs} worlds")
+        return indices
+
+    def _owner(self, name: str) -> Any:
+        for owner in (self, self.task, self.task.config):
+            if hasattr(owner, name):
+                return owner
+        raise AttributeError(f"neither NewtonVecEnv nor {type(self.task).__name__} has an attribute {name!r}")
+
+    def _require_all(self, indices: VecEnvIndices, what: str) -> list[int]:
+        idx = self._indices(indices)
+        if len(idx) != self.num_envs:
+            raise ValueError(f"{what}: the worlds of a NewtonVecEnv share one task object; "
+                             "pass indices=None (use set_degradation(name, worlds=...) for per-world failures)")
+        return idx
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        value = getattr(self._owner(attr_name), attr_name)
+        return [value for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        self._require_all(indices, f"set_attr({attr_name!r})")
+        setattr(self._owner(attr_name), attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
+        idx = self._require_all(indices, f"env_method({method_name!r})")
+        result = getattr(self._owner(method_name), method_name)(*method_args, **method_kwargs)
+        return [result for _ in idx]
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._indices(indices)]
+
+    # ---------------------------------------------------------------- rendering, closing
+    def render(self, mode: str | None = None) -> np.ndarray | None:
+        """RGB image (H, W, 3) uint8 of world :attr:`render_world`."""
+        mode = mode or self.render_mode
+        if mode != "rgb_array":
+            raise ValueError(f"NewtonVecEnv renders only 'rgb_array' (got {mode!r}); create it with render_mode='rgb_array'")
+        if self._renderer is None:
+            from .render import Renderer
+
+            self._renderer = Renderer(self.model)
+        eye, target = self.task.camera(self.render_world)
+        return self._renderer.render(self._state, self.render_world, eye, target)
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [self.render("rgb_array")]
+
+    def close(self) -> None:
+        self._graph = None
+        self._renderer = None
+
+
+def make_vec_env(task_id: str, num_envs: int = 1, device: str | None = None, degradation: str | None = None,
+                 randomize: bool | dict | Any = True, seed: int | None = None, render_mode: str | None = None,
+                 capture_graph: bool = True, **overrides) -> NewtonVecEnv:
+    """Create ``num_envs`` worlds of task ``task_id`` as one :class:`NewtonVecEnv`.
+
+    Args:
+        task_id: a registered id, e.g. ``"OrbitalNavigation-v0"``.
+        num_envs: number of parallel worlds.
+        device: Warp device (``"cpu"``, ``"cuda"``, ``"cuda:1"``); ``None`` picks CUDA when available.
+        degradation: a failure mode of the task applied to every world, or ``None``.
+        randomize: ``True`` (the task's default domain randomisation), ``False`` (nominal physics),
+            a dict changing terms of the default, or a :class:`~newton_tasks.randomization.Randomization`.
+        seed: seed of the per-world random streams (``None``: random).
+        render_mode: ``"rgb_array"`` or ``None``.
+        capture_graph: record each env step in a Warp graph (much faster; disable to debug kernels).
+        **overrides: fields of the task's ``Config`` (e.g. ``episode_steps=100``).
+    """
+    task_cls = get_task_class(task_id)
+    config = task_cls.Config().replace(**overrides)
+    randomization = resolve_randomization(randomize, task_cls.default_randomization)
+    if seed is None:
+        seed = int(np.random.randint(0, 2**31 - 1))
+    task = task_cls(num_envs, wp.get_device(device or default_device()), config, randomization, seed)
+    return NewtonVecEnv(task, degradation=degradation, render_mode=render_mode, capture_graph=capture_graph)
