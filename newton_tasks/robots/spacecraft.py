@@ -39,7 +39,22 @@ def add_spacecraft(builder: newton.ModelBuilder, label: str = "spacecraft") -> i
     """
     body = builder.add_link(label=label)
     cfg = newton.ModelBuilder.ShapeConfig(density=DENSITY, has_shape_collision=False)
-    builder.add_shape_box(body, hx=SIDE / 2, hy=SIDE / 2, hz=SIDE / 2, cfg=cfg, label=f"{label}_hull")
+    builder.add_shape_box(body, hx=SIDE / 2, hy=SIDE / 2, hz=SIDE / 2, cfg=cfg, color=(0.8, 0.7, 0.3),
+                          label=f"{label}_hull")
+    return body
+
+
+def add_target_marker(builder: newton.ModelBuilder, label: str = "target") -> int:
+    """Add a massless kinematic marker (a sphere with a +x pointer) that shows the target pose in renders.
+
+    Returns:
+        The body index within ``builder``.
+    """
+    body = builder.add_link(label=label, is_kinematic=True)
+    cfg = newton.ModelBuilder.ShapeConfig(density=0.0, has_shape_collision=False)
+    builder.add_shape_sphere(body, radius=0.06, cfg=cfg, color=(0.9, 0.3, 0.1), label=f"{label}_sphere")
+    builder.add_shape_box(body, xform=wp.transform((0.12, 0.0, 0.0), wp.quat_identity()), hx=0.12, hy=0.015,
+                          hz=0.015, cfg=cfg, color=(0.9, 0.3, 0.1), label=f"{label}_pointer")
     return body
 
 

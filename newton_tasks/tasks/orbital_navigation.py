@@ -26,6 +26,8 @@ REWARD_NORMALISER = 52.0
 PRECISION_SCALE = 0.5
 """Metres: the width of the precision/progress Gaussian."""
 STATION_KEEPING_SCALE = 0.3
+MARKER_OFFSET = wp.constant(1)
+"""Body index of the target marker relative to the spacecraft (root) body of its world."""
 
 
 @dataclass(frozen=True)
@@ -61,6 +63,7 @@ def _target_walk_kernel(
     counter: wp.array[wp.int32],
     position: wp.array[wp.vec3], direction: wp.array[wp.vec3], step: wp.array[float],
     rotation: wp.array[wp.quat],
+    root_body: wp.array[wp.int32], body_q: wp.array[wp.transform],
 ):
     w = wp.tid()
     n = counter[w] + 1
@@ -84,7 +87,9 @@ def _target_walk_kernel(
     direction[w] = v
     step[w] = length
     toward = quat_between(wp.vec3(1.0, 0.0, 0.0), v)
-    rotation[w] = wp.normalize(wp.quat_slerp(rotation[w], toward, 0.1))
+    q = wp.normalize(wp.quat_slerp(rotation[w], toward, 0.1))
+    rotation[w] = q
+    body_q[root_body[w] + MARKER_OFFSET] = wp.transform(p, q)
     rng[w] = s
 
 
@@ -192,6 +197,7 @@ def _reset_kernel(
     counter[w] = 0
     target_position[w] = wp.vec3()
     target_rotation[w] = wp.quat_identity()
+    body_q[b + MARKER_OFFSET] = wp.transform_identity()
     target_direction[w] = wp.normalize(wp.vec3(wp.randn(s), wp.randn(s), wp.randn(s)))
     target_step[w] = wp.randf(s, step_range[0], step_range[1])
     rng[w] = s
@@ -220,6 +226,7 @@ class OrbitalNavigation(Task):
 
     def build_template(self, builder: newton.ModelBuilder) -> None:
         spacecraft.add_spacecraft(builder)
+        spacecraft.add_target_marker(builder)
 
     def create_solver(self, model: newton.Model) -> newton.solvers.SolverBase:
         return newton.solvers.SolverSemiImplicit(model, angular_damping=0.0)
@@ -256,6 +263,7 @@ class OrbitalNavigation(Task):
         wp.launch(_target_walk_kernel, dim=self.num_worlds, device=self.sim.device, inputs=[
             self.rng, self.steps_per_move, self.config.target_bound, wp.vec2(*self.config.target_step),
             self.walk_counter, self.target_position, self.target_direction, self.target_step, self.target_rotation,
+            self.root_bodies, self.sim.state.body_q,
         ])
 
     def evaluate(self) -> None:
@@ -289,4 +297,11 @@ class OrbitalNavigation(Task):
         self.health.assign(health)
 
     def camera(self, world: int) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-        return (3.0, -3.0, 2.0), (0.0, 0.0, 0.0)
+        """Look at the midpoint of spacecraft and target, from far enough to see both."""
+        body_q = self.sim.state.body_q.numpy()
+        root = int(self.root_bodies.numpy()[world])
+        craft, target = body_q[root, :3], body_q[root + MARKER_OFFSET, :3]
+        centre = 0.5 * (craft + target)
+        distance = 1.2 + 1.2 * float(np.linalg.norm(craft - target))
+        eye = centre + distance * np.array([0.64, -0.64, 0.42])
+        return tuple(eye.tolist()), tuple(centre.tolist())
