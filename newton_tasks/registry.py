@@ -16,6 +16,7 @@ if TYPE_CHECKING:
 
 TASKS: dict[str, str] = {
     "OrbitalNavigation-v0": "newton_tasks.tasks.orbital_navigation:OrbitalNavigation",
+    "Screwdriving-v0": "newton_tasks.tasks.screwdriving:Screwdriving",
 }
 """Registered task ids and the ``module:Class`` implementing each."""
 

@@ -40,6 +40,7 @@ simulated; the bolt cannot wobble, so its tilt is always zero; backing out past 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -87,6 +88,38 @@ class ScrewSpec:
         """Screwing angle at which the bolt is seated [rad]."""
         return 2.0 * math.pi * self.turns
 
+    def params(self) -> ScrewParams:
+        """The constants as the struct that ``screw_substep_kernel`` takes."""
+        p = ScrewParams()
+        for field in dataclasses.fields(self):
+            if field.name != "turns":
+                setattr(p, field.name, getattr(self, field.name))
+        p.max_angle = self.max_angle
+        return p
+
+
+@wp.struct
+class ScrewParams:
+    """``ScrewSpec`` as a Warp struct for kernels."""
+
+    pitch: float
+    max_angle: float
+    head_height: float
+    head_radius: float
+    socket_depth: float
+    clearance: float
+    lead_in: float
+    tilt_clearance: float
+    tilt_falloff: float
+    engage_depth: float
+    grip_torque: float
+    running_torque: float
+    thread_mu: float
+    thread_d2: float
+    slip_speed: float
+    contact_stiffness: float
+    contact_damping: float
+
 
 @wp.func
 def smooth_step(lo: float, hi: float, x: float) -> float:
@@ -111,24 +144,23 @@ def screw_substep_kernel(
     bit_body: wp.array[wp.int32],
     bit_length: float,
     seated_top: wp.array[wp.vec3],
-    friction: wp.array[float],
-    spec_pitch: float, spec_max_angle: float, spec_head_radius: float, spec_socket_depth: float,
-    spec_clearance: float, spec_lead_in: float, spec_tilt_clearance: float, spec_tilt_falloff: float,
-    spec_engage_depth: float, spec_grip_torque: float, spec_running_torque: float, spec_thread_mu: float,
-    spec_thread_d2: float, spec_slip_speed: float, spec_k: float, spec_c: float, plate_drop: float,
+    bit_shape: wp.array[wp.int32],
+    shape_mu: wp.array[float],
+    spec: ScrewParams,
     dt: float,
     bolt_angle: wp.array[float],
-    bolt_speed: wp.array[float],
     engagement: wp.array[float],
     bolt_force_sum: wp.array[wp.vec3],
+    tool_force_sum: wp.array[wp.vec3],
     plate_force_max: wp.array[float],
     body_f: wp.array[wp.spatial_vector],
 ):
     """One substep of the bolt and the tip contacts of every world (see the module docstring).
 
-    ``seated_top[w]`` is the centre of the head's top face when seated; the fixture plate lies
-    ``plate_drop`` below it. Accumulates the force on the tool from the bolt (``bolt_force_sum``)
-    and the largest plate force (``plate_force_max``) for the env step; writes the bit's ``body_f``.
+    ``seated_top[w]`` is the centre of the head's top face when seated; the fixture plate (the nut's
+    top face) lies one head height below it. Accumulates, over the env step, the force on the tool from the bolt
+    (``bolt_force_sum``), from bolt and plate together (``tool_force_sum``) and the largest plate
+    force (``plate_force_max``); writes the bit's ``body_f`` (overwriting it).
     """
     w = wp.tid()
     b = bit_body[w]
@@ -141,7 +173,7 @@ def screw_substep_kernel(
     tip_vel = wp.spatial_top(twist) + wp.cross(omega, tip - com)
 
     s = bolt_angle[w]
-    top = seated_top[w] + wp.vec3(0.0, 0.0, spec_pitch * (spec_max_angle - s) / (2.0 * wp.pi))
+    top = seated_top[w] + wp.vec3(0.0, 0.0, spec.pitch * (spec.max_angle - s) / (2.0 * wp.pi))
     rel = tip - top
     lateral = wp.vec3(rel[0], rel[1], 0.0)
     r = wp.length(lateral)
@@ -149,49 +181,48 @@ def screw_substep_kernel(
     if r > 1.0e-9:
         outward = lateral / r
     tilt = wp.acos(wp.clamp(-axis[2], -1.0, 1.0))
-    mouth = spec_clearance + spec_lead_in
+    mouth = spec.clearance + spec.lead_in
     closing = -tip_vel[2]
 
     force = wp.vec3(0.0)
     plate = wp.vec3(0.0)
     e = float(0.0)
-    if r < mouth and tilt < spec_tilt_clearance + spec_tilt_falloff:
-        floor_pen = -rel[2] - spec_socket_depth
-        force += wp.vec3(0.0, 0.0, spring(floor_pen, closing, spec_k, spec_c))
+    if r < mouth and tilt < spec.tilt_clearance + spec.tilt_falloff:
+        floor_pen = -rel[2] - spec.socket_depth
+        force += wp.vec3(0.0, 0.0, spring(floor_pen, closing, spec.contact_stiffness, spec.contact_damping))
         depth = -rel[2]
         if depth > 0.0:
-            force -= outward * spring(r - spec_clearance, wp.dot(tip_vel, outward), spec_k, spec_c)
-            e = (1.0 - smooth_step(spec_clearance, mouth, r))
-            e *= 1.0 - smooth_step(spec_tilt_clearance, spec_tilt_clearance + spec_tilt_falloff, tilt)
-            e *= wp.clamp(depth / spec_engage_depth, 0.0, 1.0)
-    elif r < spec_head_radius:
+            force -= outward * spring(r - spec.clearance, wp.dot(tip_vel, outward), spec.contact_stiffness, spec.contact_damping)
+            e = (1.0 - smooth_step(spec.clearance, mouth, r))
+            e *= 1.0 - smooth_step(spec.tilt_clearance, spec.tilt_clearance + spec.tilt_falloff, tilt)
+            e *= wp.clamp(depth / spec.engage_depth, 0.0, 1.0)
+    elif r < spec.head_radius:
         top_pen = -rel[2]
-        side_pen = spec_head_radius - r
+        side_pen = spec.head_radius - r
         if top_pen > 0.0:
             if top_pen <= side_pen:
-                force += wp.vec3(0.0, 0.0, spring(top_pen, closing, spec_k, spec_c))
+                force += wp.vec3(0.0, 0.0, spring(top_pen, closing, spec.contact_stiffness, spec.contact_damping))
             else:
-                force += outward * spring(side_pen, -wp.dot(tip_vel, outward), spec_k, spec_c)
+                force += outward * spring(side_pen, -wp.dot(tip_vel, outward), spec.contact_stiffness, spec.contact_damping)
     else:
-        plate = wp.vec3(0.0, 0.0, spring(seated_top[w][2] - plate_drop - tip[2], closing, spec_k, spec_c))
+        plate = wp.vec3(0.0, 0.0, spring(seated_top[w][2] - spec.head_height - tip[2], closing, spec.contact_stiffness, spec.contact_damping))
 
     # Quasi-static bolt: turns with the bit while the socket carries the thread friction.
     spin = -omega[2]
-    friction_torque = spec_running_torque * friction[w] + spec_thread_mu * 0.58 * spec_thread_d2 * wp.max(force[2], 0.0)
-    capacity = e * spec_grip_torque
-    blocked = (s >= spec_max_angle and spin > 0.0) or (s <= 0.0 and spin < 0.0)
+    friction_torque = spec.running_torque * shape_mu[bit_shape[w]] + spec.thread_mu * 0.58 * spec.thread_d2 * wp.max(force[2], 0.0)
+    capacity = e * spec.grip_torque
+    blocked = (s >= spec.max_angle and spin > 0.0) or (s <= 0.0 and spin < 0.0)
     speed = float(0.0)
-    reaction = capacity * wp.tanh(spin / spec_slip_speed)
+    reaction = capacity * wp.tanh(spin / spec.slip_speed)
     if capacity > friction_torque and not blocked:
         speed = spin
-        reaction = friction_torque * wp.tanh(spin / spec_slip_speed)
-    s_new = wp.clamp(s + speed * dt, 0.0, spec_max_angle)
-    bolt_speed[w] = (s_new - s) / dt
-    bolt_angle[w] = s_new
+        reaction = friction_torque * wp.tanh(spin / spec.slip_speed)
+    bolt_angle[w] = wp.clamp(s + speed * dt, 0.0, spec.max_angle)
     engagement[w] = e
 
-    bolt_force_sum[w] = bolt_force_sum[w] + force
-    plate_force_max[w] = wp.max(plate_force_max[w], wp.length(plate))
     total = force + plate
+    bolt_force_sum[w] = bolt_force_sum[w] + force
+    tool_force_sum[w] = tool_force_sum[w] + total
+    plate_force_max[w] = wp.max(plate_force_max[w], wp.length(plate))
     torque = wp.cross(tip - com, total) + wp.vec3(0.0, 0.0, reaction)
     body_f[b] = wp.spatial_vector(total, torque)

@@ -74,6 +74,7 @@ class ArmHandles:
     arm_joints: tuple[int, ...]
     mount_joint: int
     bit_joint: int
+    bit_shape: int
 
 
 def dh_transform(a: float, d: float, alpha: float) -> wp.transform:
@@ -82,10 +83,10 @@ def dh_transform(a: float, d: float, alpha: float) -> wp.transform:
     return wp.transform(wp.quat_rotate(rot, wp.vec3(a, 0.0, d)), rot)
 
 
-def mount_transform(bend: float = 0.0) -> wp.transform:
-    """Link-7-to-tool transform: flange offset and yaw, then a bend of ``bend`` rad about the flange x-axis."""
+def mount_transform(bend: float = 0.0, axis: tuple[float, float, float] = (1.0, 0.0, 0.0)) -> wp.transform:
+    """Link-7-to-tool transform: flange offset and yaw, then a bend of ``bend`` rad about ``axis`` of the flange frame."""
     yaw = wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), FLANGE_YAW)
-    bent = wp.quat_from_axis_angle(wp.vec3(1.0, 0.0, 0.0), bend)
+    bent = wp.quat_from_axis_angle(wp.normalize(wp.vec3(*axis)), bend)
     return wp.transform(wp.vec3(0.0, 0.0, FLANGE_OFFSET), yaw * bent)
 
 
@@ -137,7 +138,7 @@ def add_arm(builder: newton.ModelBuilder, q_init: np.ndarray | None = None) -> A
         xform=wp.transform_multiply(tool_pose, bit_x), com=wp.vec3(0.0, 0.0, 0.5 * bit_len), mass=BIT_MASS,
         inertia=wp.mat33(np.diag([2.0e-6, 2.0e-6, 1.0e-7])), label="screwdriver_bit",
     )
-    builder.add_shape_cylinder(
+    bit_shape = builder.add_shape_cylinder(
         bit, radius=0.5 * BIT_ACROSS_FLATS, half_height=0.5 * bit_len,
         xform=wp.transform((0.0, 0.0, 0.5 * bit_len), wp.quat_identity()), cfg=visual,
     )
@@ -149,7 +150,7 @@ def add_arm(builder: newton.ModelBuilder, q_init: np.ndarray | None = None) -> A
     builder.add_articulation([*joints, mount, bit_joint], label="panda")
     start = builder.joint_q_start[joints[0]]
     builder.joint_q[start : start + ARM_DOF] = [float(v) for v in q_init]
-    return ArmHandles(link7, tool, bit, tuple(joints), mount, bit_joint)
+    return ArmHandles(link7, tool, bit, tuple(joints), mount, bit_joint, bit_shape)
 
 
 @wp.func

@@ -1,0 +1,138 @@
+"""A scripted screwdriver controller on ``Screwdriving-v0``: nominal arm vs ``tool_misalignment``.
+
+The controller sees only the observations (the nominal TCP): it moves the TCP over the socket with
+the tool pointing down, descends into the socket with a small preload and runs the bit once the
+tip is inside. On the nominal arm this seats the bolt; with the tool bent by 15 deg at the flange the
+real tip lands ~2 cm beside the socket and the bolt never turns.
+
+    python examples/scripted_screwdriver.py --worlds 4 --seconds 6
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+
+import numpy as np
+
+from newton_tasks import make_vec_env
+
+SOCKET_DEPTH = 3.95e-3
+
+
+def rot6d_to_matrix(r6: np.ndarray) -> np.ndarray:
+    """(N, 6) first two columns -> (N, 3, 3) rotation matrices."""
+    c0, c1 = r6[:, 0:3], r6[:, 3:6]
+    return np.stack([c0, c1, np.cross(c0, c1)], axis=-1)
+
+
+def matrix_to_rotvec(rot: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) rotation matrices -> (N, 3) rotation vectors."""
+    cos = np.clip((np.trace(rot, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    angle = np.arccos(cos)
+    axis = np.stack([rot[:, 2, 1] - rot[:, 1, 2], rot[:, 0, 2] - rot[:, 2, 0], rot[:, 1, 0] - rot[:, 0, 1]], axis=-1)
+    sin = np.sin(angle)
+    scale = np.where(sin > 1e-6, angle / (2.0 * np.maximum(sin, 1e-6)), 0.5)
+    return axis * scale[:, None]
+
+
+def rotvec_to_matrix(vec: np.ndarray) -> np.ndarray:
+    """(N, 3) rotation vectors -> (N, 3, 3) rotation matrices (Rodrigues)."""
+    angle = np.linalg.norm(vec, axis=1)
+    axis = vec / np.maximum(angle, 1e-12)[:, None]
+    k = np.zeros((len(vec), 3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -axis[:, 2], axis[:, 1], -axis[:, 0]
+    k = k - k.transpose(0, 2, 1)
+    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
+    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
+
+
+def clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
+    """Scale rows of ``v`` down to at most ``limit`` in norm."""
+    n = np.linalg.norm(v, axis=1, keepdims=True)
+    return v * np.minimum(1.0, limit / np.maximum(n, 1e-12))
+
+
+class ScriptedScrewdriver:
+    """Hover over the socket, descend into it with a preload, and turn; vectorised over worlds.
+
+    It integrates its own copy of the env's TCP command (the action is relative to it), starting
+    from the TCP observed at reset.
+
+    Args:
+        action_scale: the env's metres / radians per unit action.
+        hover: height above the socket's mouth while aligning [m].
+        preload: how far below the socket floor the TCP is commanded, pressing the bit in [m].
+        align_tolerance: horizontal error below which the descent starts [m] (it aborts at 4x).
+        max_step: largest command change per step, metres and radians.
+    """
+
+    def __init__(self, action_scale: float = 0.1, hover: float = 0.01, preload: float = 0.002,
+                 align_tolerance: float = 5e-4, max_step: tuple[float, float] = (0.002, 0.03)):
+        self.action_scale = action_scale
+        self.hover = hover
+        self.preload = preload
+        self.align_tolerance = align_tolerance
+        self.max_step = max_step
+        self.target_rot = np.diag([1.0, -1.0, -1.0])  # tool z straight down, like the socket frame
+
+    def reset(self, obs: dict[str, np.ndarray]) -> None:
+        """Start from the TCP pose observed after a reset."""
+        proprio = obs["proprio"]
+        self.cmd_pos = proprio[:, 0:3].astype(np.float64).copy()
+        self.cmd_rot = rot6d_to_matrix(proprio[:, 3:9].astype(np.float64))
+        self.descending = np.zeros(len(proprio), dtype=bool)
+
+    def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """Actions (N, 7) for observations ``obs``."""
+        tcp = obs["proprio"][:, 0:3].astype(np.float64)
+        mouth = tcp + obs["state"][:, 0:3]
+        horizontal = np.linalg.norm(mouth[:, :2] - tcp[:, :2], axis=1)
+        self.descending = np.where(self.descending, horizontal < 4 * self.align_tolerance, horizontal < self.align_tolerance)
+        goal = mouth.copy()
+        goal[:, 2] += np.where(self.descending, -SOCKET_DEPTH - self.preload, self.hover)
+        d_pos = clip_norm(goal - self.cmd_pos, self.max_step[0])
+        d_rot = clip_norm(matrix_to_rotvec(self.target_rot @ self.cmd_rot.transpose(0, 2, 1)), self.max_step[1])
+        self.cmd_pos += d_pos
+        self.cmd_rot = rotvec_to_matrix(d_rot) @ self.cmd_rot
+        turn = self.descending & (tcp[:, 2] < mouth[:, 2] - 1e-3)
+        scale = np.array([self.action_scale] * 6 + [1.0])
+        actions = np.concatenate([d_pos, d_rot, np.where(turn, -1.0, 1.0)[:, None]], axis=1) / scale
+        return np.clip(actions, -1.0, 1.0).astype(np.float32)
+
+
+def run(env, steps: int) -> np.ndarray:
+    """Run the scripted controller for ``steps`` env steps from a reset; the final progress per world."""
+    controller = ScriptedScrewdriver(action_scale=env.get_attr("action_scale")[0])
+    obs = env.reset()
+    controller.reset(obs)
+    progress = np.zeros(env.num_envs)
+    for _ in range(steps):
+        obs, _, _, infos = env.step(controller(obs))
+        progress = np.array([info["progress"] for info in infos])
+    return progress
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--worlds", type=int, default=4)
+    parser.add_argument("--seconds", type=float, default=6.0, help="simulated time per run")
+    parser.add_argument("--device", default=None)
+    parser.add_argument("--no-randomize", action="store_true", help="nominal physics instead of domain randomisation")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    results = {}
+    for degradation in (None, "tool_misalignment"):
+        env = make_vec_env("Screwdriving-v0", num_envs=args.worlds, device=args.device, degradation=degradation,
+                           randomize=not args.no_randomize, seed=args.seed)
+        steps = round(args.seconds / env.control_dt)
+        results[degradation or "nominal"] = run(env, steps)
+        env.close()
+    print(f"scripted screwdriver, {args.worlds} worlds, {args.seconds:g} s: final progress (1 = seated)")
+    for name, progress in results.items():
+        print(f"  {name:18s} mean {progress.mean():.3f}  min {progress.min():.3f}  max {progress.max():.3f}")
+    return results
+
+
+if __name__ == "__main__":
+    main()
