@@ -1,0 +1,140 @@
+"""Physics of OrbitalNavigation-v0: thruster table, momentum conservation, thruster failure, target walk."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from newton_tasks import make_vec_env
+
+# TASKS.md section 2, written out independently of newton_tasks.robots.spacecraft
+CORNERS = {0: (0.15, 0.15, 0.15), 3: (0.15, -0.15, -0.15), 6: (-0.15, 0.15, -0.15), 9: (-0.15, -0.15, 0.15)}
+EXHAUSTS = [(1, 0, 0), (0, 1, 0), (0, 0, 1), (1, 0, 0), (0, -1, 0), (0, 0, -1),
+            (-1, 0, 0), (0, 1, 0), (0, 0, -1), (-1, 0, 0), (0, -1, 0), (0, 0, 1)]
+MASS = 1500.0 * 0.3**3
+INERTIA = MASS * (0.3**2 + 0.3**2) / 12.0
+V_BODY = slice(18, 21)  # state obs: 12 last actions, 6 rot6d, then body-frame linear and angular velocity
+W_BODY = slice(21, 24)
+
+
+def table_force_torque(i: int) -> tuple[np.ndarray, np.ndarray]:
+    position = np.array(CORNERS[3 * (i // 3)])
+    force = -10.0 * np.array(EXHAUSTS[i], dtype=float)
+    return force, np.cross(position, force)
+
+
+def fire_each_thruster_once(env) -> dict[str, np.ndarray]:
+    """World i fires thruster i at full command for one 0.1 s step, every other command negative."""
+    env.seed(0)
+    env.reset()
+    actions = np.full((12, 12), -1.0, dtype=np.float32)
+    np.fill_diagonal(actions, 1.0)
+    obs, _, _, _ = env.step(actions)
+    return obs
+
+
+def test_each_thruster_gives_the_table_force_and_torque(orbital_thrusters):
+    obs = fire_each_thruster_once(orbital_thrusters)
+    for i in range(12):
+        force, torque = table_force_torque(i)
+        v, w = obs["state"][i, V_BODY], obs["state"][i, W_BODY]
+        assert np.dot(v, force) / (np.linalg.norm(v) * 10.0) > 0.999, f"thruster {i} pushes along {v}"
+        np.testing.assert_allclose(np.linalg.norm(v), 10.0 / MASS * 0.1, rtol=1e-3)
+        np.testing.assert_allclose(w, torque / INERTIA * 0.1, atol=1e-4)
+        assert np.all(np.sign(w[np.abs(torque) > 1e-6]) == np.sign(torque[np.abs(torque) > 1e-6]))
+
+
+def test_thruster_failure_silences_thrusters_0_to_2_only(orbital_thrusters):
+    nominal = fire_each_thruster_once(orbital_thrusters)["state"]
+    orbital_thrusters.set_degradation("thruster_failure")
+    try:
+        assert orbital_thrusters.degradation.name == "thruster_failure"
+        failed = fire_each_thruster_once(orbital_thrusters)["state"]
+    finally:
+        orbital_thrusters.set_degradation(None)
+    np.testing.assert_array_equal(failed[:3, V_BODY], 0.0)
+    np.testing.assert_array_equal(failed[:3, W_BODY], 0.0)
+    np.testing.assert_array_equal(failed[3:], nominal[3:])
+    assert orbital_thrusters.degradation is None
+    np.testing.assert_array_equal(fire_each_thruster_once(orbital_thrusters)["state"], nominal)
+
+
+def test_degradation_can_target_chosen_worlds(orbital_thrusters):
+    orbital_thrusters.set_degradation("thruster_failure", worlds=[4])
+    try:
+        health = orbital_thrusters.task.health.numpy().copy()
+    finally:
+        orbital_thrusters.set_degradation(None)
+    expected = np.ones((12, 12))
+    expected[4, :3] = 0.0
+    np.testing.assert_array_equal(health, expected)
+    np.testing.assert_array_equal(orbital_thrusters.task.health.numpy(), 1.0)
+
+
+def world_momenta(env) -> tuple[np.ndarray, np.ndarray]:
+    """Linear and angular momentum of each spacecraft in the world frame."""
+    roots = env.task.root_bodies.numpy()
+    qd = env.task.sim.state.body_qd.numpy()[roots]
+    q = env.task.sim.state.body_q.numpy()[roots, 3:]
+    mass = env.model.body_mass.numpy()[roots]
+    inertia = env.model.body_inertia.numpy()[roots]
+    x, y, z, w = q.T
+    R = np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], 1)
+    world_inertia = R @ inertia @ R.transpose(0, 2, 1)
+    return mass[:, None] * qd[:, :3], np.einsum("nij,nj->ni", world_inertia, qd[:, 3:])
+
+
+def test_momentum_is_conserved_without_thrust_or_disturbance():
+    env = make_vec_env("OrbitalNavigation-v0", num_envs=4, device="cpu", seed=2, episode_steps=1000,
+                       randomize={"wrench_interval": None})  # masses, inertias and CoM randomised
+    env.reset()
+    p0, l0 = world_momenta(env)
+    assert np.linalg.norm(p0, axis=1).min() > 0 and np.linalg.norm(l0, axis=1).min() > 0
+    no_thrust = np.full((4, 12), -1.0, dtype=np.float32)
+    for _ in range(300):  # 30 s
+        env.step(no_thrust)
+    p1, l1 = world_momenta(env)
+    np.testing.assert_allclose(p1, p0, rtol=1e-5, atol=1e-7)
+    # float32 rotation round trips in the integrator drift ~3e-4 over 1200 solver steps
+    np.testing.assert_allclose(l1, l0, rtol=1e-3, atol=1e-6)
+    env.close()
+
+
+@pytest.fixture(scope="module")
+def fast_target_env():
+    """Nominal worlds whose target takes 0.4-0.6 m steps, so it reaches the +-4 m walls quickly."""
+    env = make_vec_env("OrbitalNavigation-v0", num_envs=16, device="cpu", randomize=False, seed=3,
+                       episode_steps=5000, target_step=(0.4, 0.6))
+    yield env
+    env.close()
+
+
+def test_target_random_walk_stays_within_4m(fast_target_env):
+    env = fast_target_env
+    env.reset()
+    idle = np.zeros((16, 12), dtype=np.float32)
+    positions = []
+    for _ in range(600):
+        env.step(idle)
+        positions.append(env.task.target_position.numpy().copy())
+    positions = np.array(positions)
+    assert np.abs(positions).max() <= 4.0 + 1e-5
+    assert np.abs(positions).max() > 3.8, "the walk never came near a wall, reflection untested"
+    moves = np.linalg.norm(np.diff(positions, axis=0), axis=-1)
+    assert np.all(moves[0::2] > 0.0) and np.all(moves[1::2] == 0.0), "the target must move every 0.2 s"
+
+
+def test_target_orientation_turns_toward_its_heading(orbital_random):
+    env = orbital_random  # default walk: 5-20 mm steps, far from the walls
+    env.reset()
+    idle = np.zeros((16, 12), dtype=np.float32)
+    for _ in range(100):
+        env.step(idle)
+    x, y, z, w = env.task.target_rotation.numpy().T
+    heading_x = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + z * w), 2 * (x * z - y * w)], -1)
+    direction = env.task.target_direction.numpy()
+    assert np.einsum("ni,ni->n", heading_x, direction).min() > 0.95
