@@ -63,16 +63,18 @@ class ScriptedScrewdriver:
         action_scale: the env's metres / radians per unit action.
         hover: height above the socket's mouth while aligning [m].
         preload: how far below the socket floor the TCP is commanded, pressing the bit in [m].
-        align_tolerance: horizontal error below which the descent starts [m] (it aborts at 4x).
+        align_tolerance: horizontal error below which the descent starts [m].
+        abort_tolerance: horizontal error above which a descent is abandoned for a new alignment [m].
         max_step: largest command change per step, metres and radians.
     """
 
     def __init__(self, action_scale: float = 0.1, hover: float = 0.01, preload: float = 0.002,
-                 align_tolerance: float = 5e-4, max_step: tuple[float, float] = (0.002, 0.03)):
+                 align_tolerance: float = 5e-4, abort_tolerance: float = 2e-3, max_step: tuple[float, float] = (0.002, 0.03)):
         self.action_scale = action_scale
         self.hover = hover
         self.preload = preload
         self.align_tolerance = align_tolerance
+        self.abort_tolerance = abort_tolerance
         self.max_step = max_step
         self.target_rot = np.diag([1.0, -1.0, -1.0])  # tool z straight down, like the socket frame
 
@@ -88,7 +90,7 @@ class ScriptedScrewdriver:
         tcp = obs["proprio"][:, 0:3].astype(np.float64)
         mouth = tcp + obs["state"][:, 0:3]
         horizontal = np.linalg.norm(mouth[:, :2] - tcp[:, :2], axis=1)
-        self.descending = np.where(self.descending, horizontal < 4 * self.align_tolerance, horizontal < self.align_tolerance)
+        self.descending = np.where(self.descending, horizontal < self.abort_tolerance, horizontal < self.align_tolerance)
         goal = mouth.copy()
         goal[:, 2] += np.where(self.descending, -SOCKET_DEPTH - self.preload, self.hover)
         d_pos = clip_norm(goal - self.cmd_pos, self.max_step[0])

@@ -19,8 +19,8 @@ seen here and nowhere else), with the bit's axis as its direction. Against the b
     tilt: the socket floor pushes it back axially and the walls centre it laterally;
   * otherwise the head's top face (13 mm head), or its side when that is the shallower penetration;
   * outside the head, the fixture plate that holds the nut (the "robot contact" of the rewards).
-Forces are springs with damping on the tip's velocity, applied to the bit body in ``body_f``
-(force at the tip, as a wrench about the bit's centre of mass).
+Forces are frictionless springs with damping on the tip's velocity, applied to the bit body in
+``body_f`` (force at the tip, as a wrench about the bit's centre of mass).
 
 Torque transfer. The engagement ``e`` in [0, 1] is the product of a lateral factor (1 within the
 0.1 mm clearance, falling smoothly to 0 at the mouth's edge), a tilt factor (1 below the tilt a hex
@@ -75,8 +75,8 @@ class ScrewSpec:
     """Pitch diameter of M8 x 1.25."""
     slip_speed: float = 1.0
     """Angular speed of the smooth sign of friction and slip torques [rad/s]."""
-    contact_stiffness: float = 2.0e4
-    contact_damping: float = 50.0
+    contact_stiffness: float = 1.0e5
+    contact_damping: float = 100.0
 
     @property
     def travel(self) -> float:
