@@ -97,7 +97,7 @@ class NewtonVecEnv(VecEnv):
         self.render_mode = render_mode
         self.render_world = 0
         self.sim_device = wp.get_device(task.device)
-        self.device = wp.device_to_torch(self.sim_device)
+        self.device = torch.device(wp.device_to_torch(self.sim_device))
         self._build()
         W = task.num_worlds
         observation_space = gym.spaces.Dict({
