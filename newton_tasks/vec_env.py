@@ -214,7 +214,7 @@ class NewtonVecEnv(VecEnv):
                 wp.capture_launch(self._graph)
             else:
                 self._step_device()
-            if self.task.reset_notifies_solver and bool(self._done_t.any()):
+            if self.task.reset_notifies_solver and bool(self._done.numpy().any()):  # synchronises the sim stream
                 self._reset_device(self._done)
                 self.task.sim.solver.notify_model_changed(self.task.randomization.model_flags)
 
