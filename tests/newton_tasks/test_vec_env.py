@@ -215,6 +215,7 @@ def test_gymnasium_one_world_env_passes_check_env():
     from gymnasium.utils.env_checker import check_env
 
     env = gym.make(f"newton_tasks/{ORBITAL}", render_mode="rgb_array")
+    check_env(env, skip_render_check=False)  # as gymnasium.make returns it
     check_env(env.unwrapped, skip_render_check=False)
     obs, _ = env.reset(seed=0)
     assert env.observation_space.contains(obs)
