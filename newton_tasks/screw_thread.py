@@ -136,6 +136,12 @@ def spring(pen: float, rate: float, k: float, c: float) -> float:
     return wp.max(k * pen + c * rate, 0.0)
 
 
+@wp.func
+def bolt_top(seated_top: wp.vec3, angle: float, pitch: float, max_angle: float) -> wp.vec3:
+    """Centre of the head's top face (the socket's mouth) at screwing angle ``angle``."""
+    return seated_top + wp.vec3(0.0, 0.0, pitch * (max_angle - angle) / (2.0 * wp.pi))
+
+
 @wp.kernel
 def screw_substep_kernel(
     body_q: wp.array[wp.transform],
@@ -173,7 +179,7 @@ def screw_substep_kernel(
     tip_vel = wp.spatial_top(twist) + wp.cross(omega, tip - com)
 
     s = bolt_angle[w]
-    top = seated_top[w] + wp.vec3(0.0, 0.0, spec.pitch * (spec.max_angle - s) / (2.0 * wp.pi))
+    top = bolt_top(seated_top[w], s, spec.pitch, spec.max_angle)
     rel = tip - top
     lateral = wp.vec3(rel[0], rel[1], 0.0)
     r = wp.length(lateral)

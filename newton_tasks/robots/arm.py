@@ -100,6 +100,16 @@ def joint_transforms() -> list[wp.transform]:
     return [dh_transform(*row) for row in PANDA_DH]
 
 
+def add_link_visual(builder: newton.ModelBuilder, link: int, end: wp.vec3, cfg: newton.ModelBuilder.ShapeConfig) -> None:
+    """A capsule from the link's joint to ``end`` (the next joint, in the link frame), or a sphere if they coincide."""
+    length = float(wp.length(end))
+    if length < 1.0e-3:
+        builder.add_shape_sphere(link, radius=0.06, cfg=cfg)
+        return
+    rot = wp.quat_between_vectors(wp.vec3(0.0, 0.0, 1.0), wp.normalize(end))
+    builder.add_shape_capsule(link, radius=0.05, half_height=0.5 * length, xform=wp.transform(0.5 * end, rot), cfg=cfg)
+
+
 def add_arm(builder: newton.ModelBuilder, q_init: np.ndarray | None = None) -> ArmHandles:
     """Add the arm (fixed base at the origin) and the screwdriver to ``builder``.
 
@@ -107,12 +117,14 @@ def add_arm(builder: newton.ModelBuilder, q_init: np.ndarray | None = None) -> A
     """
     q_init = np.radians(Q_INIT_DEG) if q_init is None else np.asarray(q_init, dtype=float)
     visual = newton.ModelBuilder.ShapeConfig(density=0.0, has_shape_collision=False, has_particle_collision=False)
+    x_ps = joint_transforms()
+    link_ends = [wp.transform_get_translation(x) for x in x_ps[1:]] + [wp.vec3(0.0, 0.0, FLANGE_OFFSET)]
     parent, joints, pose = -1, [], wp.transform_identity()
-    for i, (x_p, mass, radius) in enumerate(zip(joint_transforms(), LINK_MASS, LINK_GYRATION_RADIUS)):
+    for i, (x_p, end, mass, radius) in enumerate(zip(x_ps, link_ends, LINK_MASS, LINK_GYRATION_RADIUS)):
         pose = wp.transform_multiply(pose, x_p)
         inertia = wp.mat33(np.eye(3) * mass * radius**2)
         link = builder.add_link(xform=pose, mass=mass, inertia=inertia, label=f"panda_link{i + 1}")
-        builder.add_shape_capsule(link, radius=0.05, half_height=0.04, cfg=visual)
+        add_link_visual(builder, link, end, visual)
         joints.append(
             builder.add_joint_revolute(
                 parent, link, parent_xform=x_p, axis=newton.Axis.Z,
@@ -198,11 +210,13 @@ vec7 = wp.types.vector(length=7, dtype=float)
 def panda_jacobian(
     joint_q: wp.array[float], q_offset: int, joint_x: wp.array[wp.transform], tcp_x: wp.transform
 ) -> mat67:
-    """Nominal geometric Jacobian (linear rows 0-2, angular rows 3-5) of the TCP in the base frame."""
+    """Nominal geometric Jacobian (linear rows 0-2, angular rows 3-5) of the TCP in the base frame.
+
+    The first pass stores each joint's axis in the angular rows and its origin in the linear rows;
+    the second replaces the origins by ``axis x (tcp - origin)``.
+    """
     pose = wp.transform_identity()
-    axes = wp.mat33()
     jac = mat67()
-    origins = wp.mat33()
     for i in range(7):
         rot = wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), joint_q[q_offset + i])
         pose = pose * joint_x[i] * wp.transform(wp.vec3(0.0), rot)

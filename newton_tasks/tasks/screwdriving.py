@@ -38,7 +38,7 @@ from ..degradation import Degradation, MountMisalignment
 from ..geometry import rot6d
 from ..randomization import Randomization
 from ..robots import arm
-from ..screw_thread import ScrewSpec, screw_substep_kernel
+from ..screw_thread import ScrewSpec, bolt_top, screw_substep_kernel
 from ..task import Sim, Task, TaskConfig
 
 REWARD_BOUNDS = (4.0, 4.0, 4.0, 0.5, 8.0, 64.0, 12.0, 32.0, 512.0, 4.0, 512.0, 256.0, 2048.0)
@@ -90,12 +90,6 @@ def _bit_command_kernel(
     bolt_force_sum[w] = wp.vec3(0.0)
     tool_force_sum[w] = wp.vec3(0.0)
     plate_force_max[w] = 0.0
-
-
-@wp.func
-def bolt_top(seated_top: wp.vec3, angle: float, pitch: float, max_angle: float) -> wp.vec3:
-    """Centre of the head's top face (the socket's mouth) at screwing angle ``angle``."""
-    return seated_top + wp.vec3(0.0, 0.0, pitch * (max_angle - angle) / (2.0 * wp.pi))
 
 
 @wp.kernel
@@ -226,6 +220,19 @@ def _reset_kernel(
     tool_force_sum[w] = wp.vec3(0.0)
 
 
+def add_fixture_visuals(builder: newton.ModelBuilder, nut_position: tuple[float, float, float], spec: ScrewSpec) -> None:
+    """Static, visual-only fixture plate, nut and bolt head (drawn at the start height) for rendering.
+
+    The physics of all three lives in ``screw_thread``; these shapes never collide.
+    """
+    cfg = newton.ModelBuilder.ShapeConfig(density=0.0, has_shape_collision=False, has_particle_collision=False)
+    x, y, z = nut_position
+    builder.add_shape_box(-1, hx=0.08, hy=0.08, hz=0.01, xform=wp.transform((x, y, z - 0.01), wp.quat_identity()), cfg=cfg)
+    head = 0.5 * spec.head_height
+    start = z + spec.travel + head
+    builder.add_shape_cylinder(-1, radius=spec.head_radius, half_height=head, xform=wp.transform((x, y, start), wp.quat_identity()), cfg=cfg)
+
+
 class Screwdriving(Task):
     """Seat an M8 bolt with a screwdriver on a Panda-like arm; the bit must enter the hex socket."""
 
@@ -261,9 +268,11 @@ class Screwdriving(Task):
         self.handles = arm.add_arm(builder)
         if self.handles.tool != self.root_body:
             raise RuntimeError(f"screwdriver body is {self.handles.tool}, expected root_body {self.root_body}")
+        add_fixture_visuals(builder, self.config.nut_position, self.config.screw)
 
     def create_solver(self, model: newton.Model) -> newton.solvers.SolverBase:
-        return newton.solvers.SolverMuJoCo(model, disable_contacts=True)
+        # Only the arm's joint limits constrain it (the tool's contacts are ours): few iterations suffice.
+        return newton.solvers.SolverMuJoCo(model, disable_contacts=True, iterations=20, ls_iterations=10)
 
     def setup(self, sim: Sim) -> None:
         super().setup(sim)
@@ -280,7 +289,11 @@ class Screwdriving(Task):
         self.kinematics = arm.NominalKinematics(dev)
         self.q_init = wp.array(np.radians(arm.Q_INIT_DEG), dtype=float, device=dev)
         self.effort_limit = wp.array(arm.EFFORT_LIMIT, dtype=float, device=dev)
-        # Worlds share one frame (MuJoCo keeps them apart), so every nut sits at the same place.
+        # Observations and IK are in the arm's base frame, and the nut is placed in it: every world's
+        # base must be at the origin (``replicate`` with zero spacing; MuJoCo keeps worlds apart).
+        roots = model.joint_X_p.numpy()[model.joint_world_start.numpy()[:W] + h.arm_joints[0]]
+        if not np.allclose(roots, roots[0]):
+            raise ValueError("Screwdriving-v0 needs every world's arm base at the same pose (replicate spacing 0)")
         seated = np.asarray(c.nut_position) + (0.0, 0.0, c.screw.head_height)
         self.seated_top = wp.array(np.tile(seated, (W, 1)), dtype=wp.vec3, device=dev)
         self.screw_params = c.screw.params()
@@ -357,4 +370,4 @@ class Screwdriving(Task):
         newton.eval_fk(model, s.joint_q, s.joint_qd, s)
 
     def camera(self, world: int) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-        return (1.2, -0.9, 0.9), (0.55, 0.0, 0.45)
+        return (0.95, -0.5, 0.75), (0.6, 0.0, 0.5)
