@@ -11,6 +11,7 @@ boundary, with per-world infos). Prints one table row per world count.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import time
 from collections.abc import Callable, Sequence
@@ -52,7 +53,7 @@ def steps_per_second(step: Callable[[int], None], seconds: float, sync: Callable
 def device_name(device: wp.context.Device) -> str:
     if device.is_cuda:
         return f"{device.name} ({device.alias})"
-    return f"CPU {platform.processor() or platform.machine()}, {torch.get_num_threads()} torch threads"
+    return f"CPU ({platform.machine()}, {os.cpu_count()} cores; Warp's CPU kernels use one)"
 
 
 def main(argv: Sequence[str] | None = None) -> list[dict[str, float]]:

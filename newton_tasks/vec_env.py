@@ -255,7 +255,7 @@ class NewtonVecEnv(VecEnv):
             raise TypeError(f"step_torch expects a torch.Tensor, got {type(actions).__name__}")
         self._check_action_shape(tuple(actions.shape))
         self._actions_t.copy_(actions)
-        if not bool(torch.isfinite(self._actions_t).all()):
+        if not bool(self._actions_t.mul(0.0).sum() == 0.0):  # one reduction: x * 0 is NaN exactly for NaN or inf
             raise ValueError("actions contain NaN or inf")
         self._run_step()
         info = {
