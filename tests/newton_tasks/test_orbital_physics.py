@@ -138,3 +138,38 @@ def test_target_orientation_turns_toward_its_heading(orbital_random):
     heading_x = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + z * w), 2 * (x * z - y * w)], -1)
     direction = env.task.target_direction.numpy()
     assert np.einsum("ni,ni->n", heading_x, direction).min() > 0.95
+
+
+# Thruster pairs giving a pure body-frame force along +-x, +-y, +-z (their torques cancel).
+PAIRS = {(0, 1): (6, 9), (0, -1): (0, 3), (1, 1): (4, 10), (1, -1): (1, 7), (2, 1): (5, 8), (2, -1): (2, 11)}
+TARGET_BODY = slice(24, 27)
+
+
+def translation_controller(obs: dict[str, np.ndarray]) -> np.ndarray:
+    """PD on the body-frame target position and velocity, through the torque-free thruster pairs."""
+    state = obs["state"]
+    command = 2.0 * state[:, TARGET_BODY] - 4.0 * state[:, V_BODY]
+    actions = np.full((state.shape[0], 12), -1.0, dtype=np.float32)
+    for (axis, sign), pair in PAIRS.items():
+        push = np.clip(sign * command[:, axis], 0.0, 1.0)
+        actions[:, pair] = np.where(push > 0.0, push, -1.0)[:, None]
+    return actions
+
+
+def run_controller(degradation, policy) -> tuple[float, float]:
+    """Mean progress over the last 10 s of an episode, and the final mean angular speed."""
+    env = make_vec_env("OrbitalNavigation-v0", num_envs=16, device="cpu", seed=0, degradation=degradation)
+    obs, progress = env.reset(), []
+    for _ in range(299):
+        obs, _, _, infos = env.step(policy(obs))
+        progress.append([info["progress"] for info in infos])
+    env.close()
+    return float(np.mean(progress[-100:])), float(np.linalg.norm(obs["state"][:, W_BODY], axis=1).mean())
+
+
+def test_observations_let_a_scripted_controller_track_the_target_until_thrusters_fail():
+    idle_progress, _ = run_controller(None, lambda obs: np.full((16, 12), -1.0, dtype=np.float32))
+    tracked, spin = run_controller(None, translation_controller)
+    _, failed_spin = run_controller("thruster_failure", translation_controller)
+    assert idle_progress < 0.2 and tracked > 0.9
+    assert failed_spin > 3.0 * spin, "without thrusters 0-2 the pairs no longer cancel their torques"
