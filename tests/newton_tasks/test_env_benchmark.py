@@ -1,0 +1,22 @@
+"""examples/env_benchmark.py runs and reports both paths for every world count."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+from pathlib import Path
+
+BENCHMARK = Path(__file__).resolve().parents[2] / "examples" / "env_benchmark.py"
+
+
+def test_env_benchmark_reports_each_world_count(capsys):
+    spec = importlib.util.spec_from_file_location("env_benchmark", BENCHMARK)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    rows = module.main(["--env", "OrbitalNavigation-v0", "--device", "cpu", "--worlds", "1", "3",
+                        "--seconds", "0.05", "--numpy-max-worlds", "1"])
+    assert [row["worlds"] for row in rows] == [1, 3]
+    assert all(row["step_torch"] > 0 for row in rows)
+    assert rows[0]["step_numpy"] > 0 and math.isnan(rows[1]["step_numpy"])  # numpy path skipped above 1 world
+    printed = capsys.readouterr().out
+    assert "OrbitalNavigation-v0 on CPU" in printed and "step_torch env-steps/s" in printed
