@@ -1,0 +1,8 @@
+"""sb3-dreamer: DreamerV3 with the Stable-Baselines3 API, and reward-free continual adaptation."""
+
+from sb3_dreamer import presets
+from sb3_dreamer.dreamer import DreamerV3
+from sb3_dreamer.policies import DreamerPolicy, MlpPolicy, MultiInputPolicy
+
+__all__ = ["DreamerV3", "DreamerPolicy", "MlpPolicy", "MultiInputPolicy", "presets"]
+__version__ = "0.1.0"

@@ -1,0 +1,125 @@
+"""Reward-free continual adaptation: which world-model parts train, and an env that hides rewards.
+
+The paper's method (``FreezePolicy.preset("dynamics")``): after a morphological failure only the
+sequence model and the dynamics prior keep training, on the KL between posterior and prior of new
+reward-free transitions; encoder/posterior, decoder, reward and continue heads stay frozen, and the
+actor-critic retrains in imagination on the frozen reward head.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+
+from sb3_dreamer.world_model import WorldModel
+
+#: Names of the world-model losses a FreezePolicy may scale.
+WORLD_MODEL_LOSSES = ("dyn", "rep", "rec", "rew", "con")
+#: The KL of pre-training: the dynamics term (prior toward posterior) at 1.0, the
+#: representation term at 0.1; both are KL(q || p), with different stop-gradients.
+KL_LOSSES = {"dyn": 1.0, "rep": 0.1}
+
+
+@dataclass(frozen=True)
+class FreezePolicy:
+    """Which world-model parts train during adaptation, and with which loss scales.
+
+    :param trainable: names from ``WorldModel.PARTS``; every other world-model part is frozen.
+    :param losses: scales of the world-model losses (``dyn``, ``rep``, ``rec``, ``rew``, ``con``);
+        a loss absent or zero is not computed.
+    The actor and critic always train, in imagination.
+    """
+
+    trainable: tuple[str, ...]
+    losses: Mapping[str, float] = field(default_factory=lambda: dict(KL_LOSSES))
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "trainable", tuple(self.trainable))
+        object.__setattr__(self, "losses", dict(self.losses))
+        unknown = sorted(set(self.trainable) - set(WorldModel.PARTS))
+        if unknown:
+            raise ValueError(f"unknown world-model parts {unknown}; known: {list(WorldModel.PARTS)}")
+        bad = sorted(set(self.losses) - set(WORLD_MODEL_LOSSES))
+        if bad:
+            raise ValueError(f"unknown world-model losses {bad}; known: {list(WORLD_MODEL_LOSSES)}")
+        if any(v < 0 for v in self.losses.values()):
+            raise ValueError(f"loss scales must be non-negative: {self.losses}")
+
+    @classmethod
+    def preset(cls, name: str) -> "FreezePolicy":
+        """``"dynamics"`` (the paper), ``"dynamics+continue"`` or ``"all"``."""
+        dynamics = ("rssm.sequence_model", "rssm.dynamics_predictor")
+        presets = {
+            "dynamics": cls(dynamics, KL_LOSSES),
+            "dynamics+continue": cls(dynamics + ("continue_head",), {**KL_LOSSES, "con": 1.0}),
+            "all": cls(WorldModel.PARTS, {**KL_LOSSES, "rec": 1.0, "rew": 1.0, "con": 1.0}),
+        }
+        if name not in presets:
+            raise ValueError(f"unknown freeze preset {name!r}; choose one of {sorted(presets)}")
+        return presets[name]
+
+    @classmethod
+    def resolve(cls, spec: "str | FreezePolicy") -> "FreezePolicy":
+        return cls.preset(spec) if isinstance(spec, str) else spec
+
+    def without_reward(self) -> "FreezePolicy":
+        """The same policy with nothing that needs a reward: no reward loss, reward head frozen."""
+        losses = {k: v for k, v in self.losses.items() if k != "rew"}
+        return FreezePolicy(tuple(p for p in self.trainable if p != "reward_head"), losses)
+
+    def modules(self, world_model: WorldModel) -> list[torch.nn.Module]:
+        return [world_model.get_submodule(name) for name in self.trainable]
+
+    def apply(self, world_model: WorldModel) -> list[torch.nn.Parameter]:
+        """Freeze every world-model parameter outside ``trainable``; returns the trainable ones."""
+        world_model.requires_grad_(False)
+        params: list[torch.nn.Parameter] = []
+        for module in self.modules(world_model):
+            module.requires_grad_(True)
+            params.extend(module.parameters())
+        return params
+
+
+class RewardFreeVecEnv(VecEnvWrapper):
+    """Withholds rewards: the wrapped env's reward is never read, NaN is returned in its place,
+    and episode returns are removed from the infos, so no reward can reach the agent."""
+
+    def reset(self):
+        return self.venv.reset()
+
+    def step_wait(self):
+        obs, _withheld, dones, infos = self.venv.step_wait()
+        for info in infos:
+            episode = info.get("episode")
+            if episode is not None:
+                info["episode"] = {k: v for k, v in episode.items() if k != "r"}
+        return obs, np.full(self.num_envs, np.nan, np.float32), dones, infos
+
+
+def control_dt(env: VecEnv) -> float | None:
+    """Seconds of interaction per env step, from the env's ``control_dt``, or None if unknown."""
+    direct = getattr(env, "control_dt", None)
+    if direct is not None:
+        return float(direct)
+    try:
+        return float(env.get_attr("control_dt", indices=[0])[0])
+    except (AttributeError, TypeError):
+        return None
+
+
+def steps_for(env: VecEnv, minutes: float | None, steps: int | None) -> int:
+    """Env steps per world for ``minutes`` of interaction (``steps`` wins when given)."""
+    if steps is not None:
+        if steps < 1:
+            raise ValueError(f"steps must be positive, got {steps}")
+        return int(steps)
+    if minutes is None or minutes <= 0:
+        raise ValueError(f"minutes must be positive, got {minutes}")
+    dt = control_dt(env)
+    if dt is None:
+        raise ValueError("the env exposes no control_dt, so minutes cannot become steps: pass steps= instead")
+    return max(1, int(round(minutes * 60.0 / dt)))

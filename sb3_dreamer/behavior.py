@@ -1,0 +1,213 @@
+"""Behaviour learning in imagination: actor, critic, lambda-returns and return normalisation."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from gymnasium import spaces
+from torch import nn
+
+from sb3_dreamer.distributions import (
+    bounded_normal_params,
+    categorical_entropy,
+    normal_entropy,
+    normal_log_prob,
+    sample_onehot,
+    unimix_logits,
+)
+from sb3_dreamer.nn import MLP, Linear
+from sb3_dreamer.presets import DreamerConfig, ModelSize
+from sb3_dreamer.world_model import Latent, RSSM, ContinueHead, TwoHotHead
+
+
+class Actor(nn.Module):
+    """pi(a | h, z): a bounded normal for Box actions, a unimix categorical for Discrete ones.
+
+    Continuous actions live in [-1, 1] (the agent rescales them to the Box); discrete ones are
+    one-hot vectors.
+    """
+
+    def __init__(self, feat_dim: int, action_space: spaces.Space, size: ModelSize, config: DreamerConfig) -> None:
+        super().__init__()
+        self.discrete = isinstance(action_space, spaces.Discrete)
+        self.action_dim = int(action_space.n) if self.discrete else int(math.prod(action_space.shape))
+        self.config = config
+        self.mlp = MLP(feat_dim, size.units, size.actor_layers)
+        out_dim = self.action_dim if self.discrete else 2 * self.action_dim
+        self.out = Linear(size.units, out_dim, outscale=config.actor_outscale)
+
+    def _params(self, features: torch.Tensor):
+        x = self.out(self.mlp(features)).float()
+        if self.discrete:
+            return unimix_logits(x, self.config.actor_unimix), None
+        mean_raw, std_raw = x.chunk(2, -1)
+        return bounded_normal_params(mean_raw, std_raw, self.config.actor_min_std, self.config.actor_max_std)
+
+    def sample(self, features: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+        a, b = self._params(features)
+        if self.discrete:
+            if deterministic:
+                return nn.functional.one_hot(a.argmax(-1), self.action_dim).float()
+            return sample_onehot(a).detach()
+        return a if deterministic else a + b * torch.randn_like(a)
+
+    def log_prob_entropy(self, features: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        a, b = self._params(features)
+        if self.discrete:
+            return (actions * a).sum(-1), categorical_entropy(a)
+        return normal_log_prob(actions, a, b), normal_entropy(b)
+
+
+def percentiles(x: torch.Tensor, levels: tuple[float, ...]) -> list[torch.Tensor]:
+    """Linearly interpolated quantiles of a 1-D tensor, as ``torch.quantile`` computes them.
+
+    The positions are Python numbers known from the static length, so unlike
+    ``torch.quantile`` nothing is validated on the device and no host sync happens.
+    """
+    ordered = torch.sort(x).values
+    out = []
+    for level in levels:
+        pos = level * (len(ordered) - 1)
+        lo = int(math.floor(pos))
+        hi = min(lo + 1, len(ordered) - 1)
+        out.append(torch.lerp(ordered[lo], ordered[hi], pos - lo))
+    return out
+
+
+class ReturnNormalizer(nn.Module):
+    """EMA of the 5th and 95th return percentiles; scale = max(limit, p95 - p5).
+
+    The statistics are buffers, so they are saved with the policy and all-reduced like any
+    tensor.
+    """
+
+    def __init__(self, rate: float, limit: float, low: float, high: float) -> None:
+        super().__init__()
+        self.rate, self.limit = rate, limit
+        self.quantile_levels = (low / 100.0, high / 100.0)
+        self.register_buffer("low", torch.zeros(()))
+        self.register_buffer("high", torch.zeros(()))
+
+    @torch.no_grad()
+    def update(self, returns: torch.Tensor) -> None:
+        low, high = percentiles(returns.detach().float().flatten(), self.quantile_levels)
+        self.low.lerp_(low, self.rate)
+        self.high.lerp_(high, self.rate)
+
+    def scale(self) -> torch.Tensor:
+        return torch.clamp(self.high - self.low, min=self.limit)
+
+
+def lambda_return(
+    reward: torch.Tensor,
+    cont: torch.Tensor,
+    bootstrap: torch.Tensor,
+    lam: float | torch.Tensor,
+    discount: float,
+) -> torch.Tensor:
+    """TD(lambda) returns R_t = r_{t+1} + g c_{t+1} ((1 - l_{t+1}) V_{t+1} + l_{t+1} R_{t+1}).
+
+    All inputs are (N, T+1); ``lam`` may be a (N, T+1) tensor so that a truncated replay step
+    bootstraps fully. Returns (N, T) for t = 0 .. T-1, with R_T = V_T.
+    """
+    lam = torch.as_tensor(lam, dtype=reward.dtype, device=reward.device).expand_as(reward)
+    live = cont[:, 1:] * discount
+    interm = reward[:, 1:] + (1.0 - lam[:, 1:]) * live * bootstrap[:, 1:]
+    ret = bootstrap[:, -1]
+    rets = []
+    for t in reversed(range(live.shape[1])):
+        ret = interm[:, t] + live[:, t] * lam[:, t + 1] * ret
+        rets.append(ret)
+    return torch.stack(rets[::-1], 1)
+
+
+class Behavior(nn.Module):
+    """Actor, critic, slow critic and return normaliser, with the imagination and replay losses."""
+
+    def __init__(self, feat_dim: int, action_space: spaces.Space, size: ModelSize, config: DreamerConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.actor = Actor(feat_dim, action_space, size, config)
+        self.critic = TwoHotHead(feat_dim, size.units, size.critic_layers, size.bins)
+        self.slow_critic = TwoHotHead(feat_dim, size.units, size.critic_layers, size.bins)
+        self.slow_critic.load_state_dict(self.critic.state_dict())
+        self.slow_critic.requires_grad_(False)
+        self.retnorm = ReturnNormalizer(config.retnorm_rate, config.retnorm_limit, config.retnorm_low,
+                                        config.retnorm_high)
+
+    def imagine(self, rssm: RSSM, start: Latent, horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Roll the prior forward ``horizon`` steps under the actor from detached ``start`` states.
+
+        Returns features (N, H+1, F) and the actions taken at each of them (N, H+1, A).
+        """
+        state = start.detach()
+        feats, actions = [state.features()], []
+        for _ in range(horizon):
+            action = self.actor.sample(feats[-1].detach())
+            actions.append(action)
+            state = rssm.imagine_step(state, action).detach()
+            feats.append(state.features())
+        actions.append(self.actor.sample(feats[-1].detach()))
+        return torch.stack(feats, 1).detach(), torch.stack(actions, 1).detach()
+
+    def imagination_loss(
+        self, feats: torch.Tensor, actions: torch.Tensor, reward_head: TwoHotHead, continue_head: ContinueHead
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
+        """REINFORCE actor loss and critic loss on imagined trajectories.
+
+        Returns per-rollout actor and critic losses (N,), the lambda-return at each start state
+        (N,) for the replay critic loss, and metrics.
+        """
+        cfg = self.config
+        with torch.no_grad():
+            reward = reward_head.mean(feats)
+            cont = continue_head.prob(feats)
+            slow_value = self.slow_critic.mean(feats)
+        value = self.critic.mean(feats).detach()
+        weight = torch.cumprod(cont, 1)
+        ret = lambda_return(reward, cont, value, cfg.lam, 1.0)
+        self.retnorm.update(ret)
+        adv = (ret - value[:, :-1]) / self.retnorm.scale()
+        logp, entropy = self.actor.log_prob_entropy(feats[:, :-1], actions[:, :-1])
+        actor_loss = weight[:, :-1] * -(logp * adv + cfg.actent * entropy)
+        critic_logits_feats = feats[:, :-1]
+        critic_loss = weight[:, :-1] * (
+            self.critic.loss(critic_logits_feats, ret) + cfg.slowreg * self.critic.loss(critic_logits_feats, slow_value[:, :-1])
+        )
+        metrics = {
+            "imag_return": ret.mean(),
+            "imag_reward": reward.mean(),
+            "imag_cont": cont.mean(),
+            "actor_entropy": entropy.mean().detach(),
+            "return_scale": self.retnorm.scale(),
+            "advantage_mag": adv.abs().mean(),
+        }
+        return actor_loss.mean(1), critic_loss.mean(1), ret[:, 0], metrics
+
+    def replay_loss(
+        self,
+        feats: torch.Tensor,
+        reward: torch.Tensor,
+        is_last: torch.Tensor,
+        is_terminal: torch.Tensor,
+        bootstrap: torch.Tensor,
+    ) -> torch.Tensor:
+        """Critic loss on replayed posterior states, bootstrapped by the imagined returns.
+
+        ``feats`` keep their gradient so that this loss also shapes the representation.
+        Returns the per-step loss (B, K-1).
+        """
+        cfg = self.config
+        cont = 1.0 - is_terminal.float()
+        lam = cfg.lam * (1.0 - is_last.float())
+        ret = lambda_return(reward, cont, bootstrap, lam, 1.0 - 1.0 / cfg.horizon)
+        with torch.no_grad():
+            slow_value = self.slow_critic.mean(feats[:, :-1])
+        weight = 1.0 - is_last[:, :-1].float()
+        return weight * (self.critic.loss(feats[:, :-1], ret.detach()) + cfg.slowreg * self.critic.loss(feats[:, :-1], slow_value))
+
+    @torch.no_grad()
+    def update_slow_critic(self) -> None:
+        torch._foreach_lerp_(list(self.slow_critic.parameters()), list(self.critic.parameters()),
+                             self.config.slow_critic_rate)

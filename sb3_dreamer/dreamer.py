@@ -1,0 +1,414 @@
+"""``DreamerV3``: the 2025 DreamerV3 recipe behind the Stable-Baselines3 ``BaseAlgorithm`` API."""
+
+from __future__ import annotations
+
+import io
+import pathlib
+import time
+import warnings
+from typing import Any, TypeVar
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+from stable_baselines3.common.utils import check_for_correct_spaces, safe_mean
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_dreamer.adaptation import FreezePolicy, RewardFreeVecEnv, steps_for
+
+from sb3_dreamer.policies import DreamerPolicy, MlpPolicy, MultiInputPolicy, RecurrentState
+from sb3_dreamer.presets import DreamerConfig
+from sb3_dreamer.replay import SequenceReplay
+from sb3_dreamer.update import DreamerUpdate, LossScales
+
+SelfDreamerV3 = TypeVar("SelfDreamerV3", bound="DreamerV3")
+
+
+class DreamerV3(BaseAlgorithm):
+    """DreamerV3 (Hafner et al., 2025) with the SB3 API.
+
+    :param policy: ``"MlpPolicy"`` (Box observations) or ``"MultiInputPolicy"`` (Dict of vectors).
+    :param env: a Gymnasium env, an SB3 ``VecEnv`` of any size, or an env id.
+    :param learning_rate: LaProp learning rate (4e-5 in the recipe).
+    :param size: model size, ``"size1m"`` .. ``"size400m"`` or ``"debug"`` (see ``presets.SIZES``).
+    :param train_ratio: replayed steps per environment step, DreamerV3's definition:
+        updates per env step = ``train_ratio / (batch_size * batch_length)``.
+    :param batch_size: sequences per update.
+    :param batch_length: trained steps per sequence (one more step is replayed as context).
+    :param buffer_size: replay capacity in environment steps, over all envs together.
+    :param learning_starts: environment steps collected before the first update.
+    :param config: overrides of :class:`~sb3_dreamer.presets.DreamerConfig` hyper-parameters.
+    :param cuda_graph: capture the update in a CUDA graph (default: on when the device is CUDA).
+    :param amp: bf16 autocast in the update (default: on when the device is CUDA).
+    """
+
+    policy_aliases = {"MlpPolicy": MlpPolicy, "MultiInputPolicy": MultiInputPolicy}
+    policy: DreamerPolicy
+
+    def __init__(
+        self,
+        policy: str | type[DreamerPolicy],
+        env: GymEnv | str | None,
+        learning_rate: float = 4e-5,
+        size: str = "size1m",
+        train_ratio: float = 32.0,
+        batch_size: int = 16,
+        batch_length: int = 64,
+        buffer_size: int = 1_000_000,
+        learning_starts: int | None = None,
+        config: dict[str, Any] | None = None,
+        cuda_graph: bool | None = None,
+        amp: bool | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: torch.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        if callable(learning_rate):
+            raise TypeError("DreamerV3 takes a constant learning rate; the recipe's warm-up is built in")
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            support_multi_env=True,
+            seed=seed,
+            supported_action_spaces=(spaces.Box, spaces.Discrete),
+        )
+        if train_ratio <= 0 or batch_size < 1 or batch_length < 2:
+            raise ValueError(f"need train_ratio > 0, batch_size >= 1, batch_length >= 2; got "
+                             f"{train_ratio}, {batch_size}, {batch_length}")
+        self.size = size
+        self.train_ratio = float(train_ratio)
+        self.batch_size = batch_size
+        self.batch_length = batch_length
+        self.buffer_size = int(buffer_size)
+        self.learning_starts = batch_size * batch_length if learning_starts is None else int(learning_starts)
+        self.dreamer_config = DreamerConfig().updated(**(config or {}))
+        self.cuda_graph = cuda_graph
+        self.amp = amp
+        if _init_setup_model:
+            self._setup_model()
+
+    # ----- setup -------------------------------------------------------------------------------
+
+    def _setup_model(self) -> None:
+        self.set_random_seed(self.seed)
+        self.policy = self.policy_class(
+            self.observation_space,
+            self.action_space,
+            size=self.size,
+            config=self.dreamer_config,
+            learning_rate=self.learning_rate,
+            **self.policy_kwargs,
+        ).to(self.device)
+        self.replay_buffer = self._make_replay(self.n_envs)
+        self._updater = DreamerUpdate(self.policy, self.policy.optimizer, LossScales.from_config(self.policy),
+                                      cuda_graph=self.cuda_graph, amp=self.amp)
+        self._reset_acting_state(self.n_envs)
+        self._update_credit = 0.0
+        self._train_metrics: dict[str, torch.Tensor] = {}
+
+    def _make_replay(self, n_envs: int, with_reward: bool = True) -> SequenceReplay:
+        size = self.policy.model_size
+        return SequenceReplay(
+            capacity=max(self.buffer_size, n_envs * (self.batch_length + 1)),
+            n_envs=n_envs,
+            obs_dims=self.policy.obs_dims,
+            action_dim=self.policy.action_dim,
+            latent_dims=(size.deter, size.stoch * size.classes),
+            device=self.device,
+            with_reward=with_reward,
+            seed=self.seed,
+        )
+
+    def _reset_acting_state(self, n_envs: int) -> None:
+        self._latent = self.policy.world_model.rssm.initial(n_envs, self.device)
+        self._prev_action = torch.zeros(n_envs, self.policy.action_dim, device=self.device)
+        self._last_reward = np.zeros(n_envs, np.float32)
+
+    def _excluded_save_params(self) -> list[str]:
+        return super()._excluded_save_params() + [
+            "_updater", "_latent", "_prev_action", "_last_reward", "_train_metrics", "_update_credit",
+            "adaptation_replay",
+        ]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy", "policy.optimizer"], []
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        """Swap the env (same spaces); a different number of envs starts a new, empty replay."""
+        old_n = self.n_envs
+        super().set_env(env, force_reset=force_reset)
+        if self.n_envs != old_n:
+            if len(self.replay_buffer):
+                warnings.warn(f"set_env changed the number of envs from {old_n} to {self.n_envs}: the replay "
+                              f"buffer ({len(self.replay_buffer)} steps) is replaced by an empty one", stacklevel=2)
+            self.replay_buffer = self._make_replay(self.n_envs)
+        self._reset_acting_state(self.n_envs)
+
+    # ----- acting ------------------------------------------------------------------------------
+
+    def predict(  # type: ignore[override]
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: RecurrentState | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, RecurrentState]:
+        """Actions and the next recurrent state ``(h, z, prev_action)``; ``state=None`` starts fresh."""
+        return self.policy.predict(observation, state, episode_start, deterministic)
+
+    def _collect_step(self, env: VecEnv, replay: SequenceReplay, action_noise: float = 0.0,
+                      store_reward: bool = True) -> tuple[np.ndarray, np.ndarray, list[dict]]:
+        """Act in every env once, store the transition(s) and advance the recurrent state."""
+        policy = self.policy
+        obs = policy.obs_as_tensors(self._last_obs)
+        is_first = torch.as_tensor(self._last_episode_starts, device=self.device)
+        action, self._latent = policy.act(obs, self._latent, self._prev_action, is_first)
+        if action_noise > 0.0 and not policy.discrete:
+            action = (action + action_noise * torch.randn_like(action)).clamp(-1.0, 1.0)
+        record = dict(obs, action=action, is_first=is_first,
+                      is_last=torch.zeros_like(is_first), is_terminal=torch.zeros_like(is_first))
+        if store_reward:
+            record["reward"] = torch.as_tensor(self._last_reward, device=self.device)
+        replay.add(record)
+
+        new_obs, rewards, dones, infos = env.step(policy.to_env_action(action))
+        rewards = np.asarray(rewards, np.float32)
+        if store_reward and not np.isfinite(rewards).all():
+            raise ValueError(f"the env returned a non-finite reward: {rewards}")
+        ended = np.flatnonzero(dones)
+        if len(ended):
+            self._store_terminals(replay, ended, rewards, infos, store_reward)
+        self._prev_action = action
+        self._last_reward = np.where(dones, 0.0, rewards).astype(np.float32) if store_reward else self._last_reward
+        self._last_obs = new_obs
+        self._last_episode_starts = dones
+        return rewards, dones, infos
+
+    def _store_terminals(self, replay: SequenceReplay, ended: np.ndarray, rewards: np.ndarray,
+                         infos: list[dict], store_reward: bool) -> None:
+        """Append the last observation of every finished episode as its own ``is_last`` record."""
+        policy = self.policy
+        finals = [infos[i]["terminal_observation"] for i in ended]
+        if isinstance(finals[0], dict):
+            final_obs = {k: np.stack([f[k] for f in finals]) for k in finals[0]}
+        else:
+            final_obs = np.stack(finals)
+        record = policy.obs_as_tensors(final_obs)
+        terminal = np.array([not infos[i].get("TimeLimit.truncated", False) for i in ended])
+        n = len(ended)
+        record.update(
+            action=torch.zeros(n, policy.action_dim, device=self.device),
+            is_first=torch.zeros(n, dtype=torch.bool, device=self.device),
+            is_last=torch.ones(n, dtype=torch.bool, device=self.device),
+            is_terminal=torch.as_tensor(terminal, device=self.device),
+        )
+        if store_reward:
+            record["reward"] = torch.as_tensor(rewards[ended], device=self.device)
+        replay.add(record, ended)
+
+    # ----- training ----------------------------------------------------------------------------
+
+    @property
+    def updates_per_step(self) -> float:
+        """Gradient updates per environment step implied by ``train_ratio``."""
+        return self.train_ratio / (self.batch_size * self.batch_length)
+
+    def train(self, gradient_steps: int, replay: SequenceReplay | None = None,
+              updater: DreamerUpdate | None = None) -> None:
+        """Run ``gradient_steps`` updates on batches from ``replay`` (the model's own by default)."""
+        replay = self.replay_buffer if replay is None else replay
+        updater = self._updater if updater is None else updater
+        for _ in range(gradient_steps):
+            batch, index = replay.sample(self.batch_size, self.batch_length + 1)
+            post, metrics = updater(batch)
+            replay.write_latents((index[0], index[1][:, 1:]), post.deter, post.stoch)
+            self._n_updates += 1
+        if gradient_steps:
+            self._train_metrics = metrics
+
+    def _run_loop(
+        self,
+        total_timesteps: int,
+        callback: BaseCallback,
+        log_interval: int | None,
+        replay: SequenceReplay,
+        updater: DreamerUpdate,
+        train_ratio: float,
+        action_noise: float = 0.0,
+        store_reward: bool = True,
+    ) -> None:
+        """Collect and train in SB3's callback order until ``total_timesteps``."""
+        callback.on_training_start(locals(), globals())
+        assert self.env is not None
+        updates_per_env_step = train_ratio / (self.batch_size * self.batch_length)
+        episodes_at_dump = self._episode_num
+        while self.num_timesteps < total_timesteps:
+            callback.on_rollout_start()
+            rewards, dones, infos = self._collect_step(self.env, replay, action_noise, store_reward)
+            self.num_timesteps += self.env.num_envs
+            callback.update_locals(locals())
+            if not callback.on_step():
+                break
+            self._update_info_buffer(infos, dones)
+            self._episode_num += int(np.sum(dones))
+            self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
+            callback.on_rollout_end()
+            if self.num_timesteps >= self.learning_starts and replay.can_sample(self.batch_length + 1):
+                self._update_credit += self.env.num_envs * updates_per_env_step
+                steps = int(self._update_credit)
+                self._update_credit -= steps
+                self.train(steps, replay, updater)
+            if log_interval is not None and self._episode_num - episodes_at_dump >= log_interval:
+                episodes_at_dump = self._episode_num
+                self.dump_logs()
+        callback.on_training_end()
+
+    def learn(
+        self: SelfDreamerV3,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "DreamerV3",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfDreamerV3:
+        """Collect ``total_timesteps`` env steps, training at ``train_ratio`` (SB3 semantics)."""
+        total_timesteps, callback = self._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        if reset_num_timesteps or self._last_obs is None:
+            self._reset_acting_state(self.n_envs)
+        self._run_loop(total_timesteps, callback, log_interval, self.replay_buffer, self._updater, self.train_ratio)
+        return self
+
+    # ----- adaptation --------------------------------------------------------------------------
+
+    def reward_free_adapt(
+        self: SelfDreamerV3,
+        env: GymEnv,
+        minutes: float = 60.0,
+        *,
+        steps: int | None = None,
+        train_ratio: float = 2048.0,
+        freeze: str | FreezePolicy = "dynamics",
+        world_model_lr: float = 4e-6,
+        action_noise: float = 0.02,
+        callback: MaybeCallback = None,
+        progress_bar: bool = False,
+        log_interval: int | None = 4,
+        tb_log_name: str = "RewardFreeAdapt",
+    ) -> SelfDreamerV3:
+        """Keep adapting on ``env`` without ever reading its reward (the paper's method).
+
+        ``minutes`` of interaction per world become steps through the env's ``control_dt``
+        (``steps`` overrides). Rewards are withheld by :class:`RewardFreeVecEnv` and the new
+        transitions go to a fresh replay with no reward column. Only the parts ``freeze`` names
+        train, at ``world_model_lr``, on its losses; the actor-critic retrains in imagination on
+        the frozen reward head at ``train_ratio``; Gaussian ``action_noise`` is added to the
+        normalised actions while collecting.
+        """
+        policy = FreezePolicy.resolve(freeze).without_reward()
+        return self._adapt(env, minutes, steps, train_ratio, policy, world_model_lr, action_noise, callback,
+                           progress_bar, log_interval, tb_log_name, reward_free=True)
+
+    def adapt(
+        self: SelfDreamerV3,
+        env: GymEnv,
+        minutes: float = 60.0,
+        *,
+        steps: int | None = None,
+        train_ratio: float = 2048.0,
+        freeze: str | FreezePolicy = "all",
+        world_model_lr: float = 4e-6,
+        action_noise: float = 0.02,
+        callback: MaybeCallback = None,
+        progress_bar: bool = False,
+        log_interval: int | None = 4,
+        tb_log_name: str = "PrivilegedAdapt",
+    ) -> SelfDreamerV3:
+        """The privileged baseline: the same loop as :meth:`reward_free_adapt`, with rewards and
+        (by default) the whole world model trainable at the reduced learning rate."""
+        return self._adapt(env, minutes, steps, train_ratio, FreezePolicy.resolve(freeze), world_model_lr,
+                           action_noise, callback, progress_bar, log_interval, tb_log_name, reward_free=False)
+
+    def _adapt(self, env, minutes, steps, train_ratio, freeze: FreezePolicy, world_model_lr, action_noise,
+               callback, progress_bar, log_interval, tb_log_name, reward_free: bool):
+        venv = self._wrap_env(env, self.verbose)
+        check_for_correct_spaces(venv, self.observation_space, self.action_space)
+        if reward_free:
+            venv = RewardFreeVecEnv(venv)
+        per_world = steps_for(venv, minutes, steps)
+        policy = self.policy
+        world_params = freeze.apply(policy.world_model)
+        behavior_params = [p for p in policy.behavior.parameters() if p.requires_grad]
+        optimizer = policy.make_optimizer([], self.learning_rate)
+        optimizer.param_groups.clear()
+        optimizer.add_param_group({**optimizer.defaults, "params": behavior_params})
+        if world_params:
+            optimizer.add_param_group({**optimizer.defaults, "params": world_params, "lr": world_model_lr})
+        scales = LossScales.from_config(policy)
+        scales = LossScales(**{**scales.__dict__, **{k: freeze.losses.get(k, 0.0) for k in scales.world_model()},
+                               "repval": 0.0 if reward_free else scales.repval})
+        updater = DreamerUpdate(policy, optimizer, scales, cuda_graph=self.cuda_graph, amp=self.amp)
+        replay = self._make_replay(venv.num_envs, with_reward=not reward_free)
+        saved = (self.env, self.n_envs, self.num_timesteps, self._episode_num, self._update_credit)
+        self.env, self.n_envs, self._last_obs, self._update_credit = venv, venv.num_envs, None, 0.0
+        try:
+            total, callback = self._setup_learn(per_world * venv.num_envs, callback, True, tb_log_name, progress_bar)
+            self._reset_acting_state(venv.num_envs)
+            self._run_loop(total, callback, log_interval, replay, updater, train_ratio, action_noise,
+                           store_reward=not reward_free)
+        finally:
+            policy.world_model.requires_grad_(True)
+            self.env, self.n_envs, self.num_timesteps, self._episode_num, self._update_credit = saved
+            self._last_obs = None
+            self._reset_acting_state(self.n_envs)
+        self.adaptation_replay = replay
+        return self
+
+    def dump_logs(self) -> None:
+        """Write rollout/*, time/* and train/* to SB3's logger."""
+        elapsed = max((time.time_ns() - self.start_time) / 1e9, 1e-9)
+        fps = int((self.num_timesteps - self._num_timesteps_at_start) / elapsed)
+        if self.ep_info_buffer:
+            if "r" in self.ep_info_buffer[0]:
+                self.logger.record("rollout/ep_rew_mean", safe_mean([ep["r"] for ep in self.ep_info_buffer]))
+            self.logger.record("rollout/ep_len_mean", safe_mean([ep["l"] for ep in self.ep_info_buffer]))
+            if "progress" in self.ep_info_buffer[0]:
+                self.logger.record("rollout/progress_mean",
+                                   safe_mean([ep["progress"] for ep in self.ep_info_buffer]))
+        self.logger.record("time/episodes", self._episode_num, exclude="tensorboard")
+        self.logger.record("time/fps", fps)
+        self.logger.record("time/time_elapsed", int(elapsed), exclude="tensorboard")
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        for key, value in self._train_metrics.items():
+            self.logger.record(f"train/{key}", float(value))
+        self.logger.dump(step=self.num_timesteps)
+
+    # ----- replay persistence ------------------------------------------------------------------
+
+    def save_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
+        """Save the replay (all streams, with their latents) with ``torch.save``."""
+        torch.save(self.replay_buffer.state_dict(), path)
+
+    def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
+        """Load a replay saved by :meth:`save_replay_buffer`; its shapes must match this model."""
+        state = torch.load(path, map_location="cpu", weights_only=False)
+        n_envs = state["data"]["action"].shape[0]
+        if n_envs != self.replay_buffer.n_envs:
+            self.replay_buffer = self._make_replay(n_envs)
+        self.replay_buffer.load_state_dict(state)

@@ -1,0 +1,88 @@
+"""Network building blocks of DreamerV3: RMSNorm + SiLU layers with truncated-normal fan-in init."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+# Standard deviation of a unit normal truncated to [-2, 2]; dividing by it restores unit variance.
+_TRUNC_STD = 0.87962566103423978
+
+
+def trunc_normal_fan_in_(weight: torch.Tensor, fan_in: int, scale: float = 1.0) -> torch.Tensor:
+    """Initialise ``weight`` with variance ``scale / fan_in`` from a normal truncated at 2 sigma.
+
+    ``scale`` is the official recipe's ``outscale``: 0 gives zeros (reward and critic outputs).
+    """
+    if scale == 0.0:
+        return nn.init.zeros_(weight)
+    std = math.sqrt(scale / fan_in) / _TRUNC_STD
+    return nn.init.trunc_normal_(weight, 0.0, std, -2.0 * std, 2.0 * std)
+
+
+class RMSNorm(nn.Module):
+    """Root-mean-square normalisation over the last axis with a learned scale."""
+
+    def __init__(self, dim: int, eps: float = 1e-4) -> None:
+        super().__init__()
+        self.eps = eps
+        self.scale = nn.Parameter(torch.ones(dim))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        dtype = x.dtype
+        x = x.float()
+        x = x * torch.rsqrt(x.square().mean(-1, keepdim=True) + self.eps)
+        return (x * self.scale).to(dtype)
+
+
+class Linear(nn.Linear):
+    """A dense layer with DreamerV3's initialisation (zero bias, trunc-normal fan-in weights)."""
+
+    def __init__(self, in_features: int, out_features: int, outscale: float = 1.0) -> None:
+        self.outscale = outscale
+        super().__init__(in_features, out_features)
+
+    def reset_parameters(self) -> None:
+        trunc_normal_fan_in_(self.weight, self.in_features, self.outscale)
+        nn.init.zeros_(self.bias)
+
+
+class NormLinear(nn.Sequential):
+    """Linear -> RMSNorm -> SiLU, the hidden layer used everywhere in DreamerV3."""
+
+    def __init__(self, in_features: int, out_features: int) -> None:
+        super().__init__(Linear(in_features, out_features), RMSNorm(out_features), nn.SiLU())
+
+
+class MLP(nn.Sequential):
+    """``layers`` hidden NormLinear layers of ``units`` each (no output layer)."""
+
+    def __init__(self, in_features: int, units: int, layers: int) -> None:
+        dims = [in_features] + [units] * layers
+        super().__init__(*[NormLinear(a, b) for a, b in zip(dims[:-1], dims[1:])])
+        self.out_features = dims[-1]
+
+
+class BlockLinear(nn.Module):
+    """A block-diagonal dense layer: ``blocks`` independent Linear maps over equal slices.
+
+    This is the recurrent core of the 2025 RSSM: a GRU whose hidden state is split into blocks
+    keeps its width with ``blocks`` times fewer weights and FLOPs.
+    """
+
+    def __init__(self, in_features: int, out_features: int, blocks: int) -> None:
+        super().__init__()
+        if in_features % blocks or out_features % blocks:
+            raise ValueError(f"features {in_features}->{out_features} not divisible by {blocks} blocks")
+        self.blocks = blocks
+        self.weight = nn.Parameter(torch.empty(blocks, in_features // blocks, out_features // blocks))
+        self.bias = nn.Parameter(torch.zeros(out_features))
+        trunc_normal_fan_in_(self.weight, in_features // blocks)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        lead = x.shape[:-1]
+        x = x.reshape(-1, self.blocks, x.shape[-1] // self.blocks).transpose(0, 1)
+        y = torch.bmm(x, self.weight.to(x.dtype)).transpose(0, 1)
+        return y.reshape(*lead, -1) + self.bias.to(y.dtype)

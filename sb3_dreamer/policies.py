@@ -1,0 +1,223 @@
+"""The DreamerV3 policy: world model, actor, critic, slow critic and the one optimiser.
+
+Everything that trains or is saved lives in this module, so ``save``/``load`` and
+``get_parameters``/``set_parameters`` round-trip the whole agent bit-exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+
+from sb3_dreamer.behavior import Behavior
+from sb3_dreamer.optim import LaProp
+from sb3_dreamer.presets import SIZES, DreamerConfig
+from sb3_dreamer.world_model import Latent, WorldModel
+
+#: Key used for a plain Box observation space.
+BOX_KEY = "observation"
+
+RecurrentState = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def observation_dims(space: spaces.Space) -> dict[str, int]:
+    """Flat sizes of the vector observations, or a clear error for what is not supported."""
+    if isinstance(space, spaces.Box):
+        items = {BOX_KEY: space}
+    elif isinstance(space, spaces.Dict):
+        items = dict(space.spaces)
+    else:
+        raise TypeError(f"DreamerV3 supports Box or Dict observation spaces, not {type(space).__name__}")
+    dims = {}
+    for key, sub in items.items():
+        if isinstance(sub, spaces.Dict):
+            raise TypeError(f"observation key {key!r} is a nested Dict; flatten it first")
+        if not isinstance(sub, spaces.Box):
+            raise TypeError(f"observation key {key!r} is {type(sub).__name__}; only Box entries are supported")
+        if len(sub.shape) == 3:
+            raise NotImplementedError(
+                f"observation key {key!r} has shape {sub.shape}: image observations are not supported yet"
+            )
+        if len(sub.shape) > 2 or len(sub.shape) == 0:
+            raise TypeError(f"observation key {key!r} has shape {sub.shape}; expected a 1-D or 2-D vector")
+        dims[key] = int(math.prod(sub.shape))
+    return dims
+
+
+def action_dim(space: spaces.Space) -> int:
+    if isinstance(space, spaces.Discrete):
+        return int(space.n)
+    if isinstance(space, spaces.Box) and len(space.shape) == 1:
+        if not np.all(np.isfinite(space.low)) or not np.all(np.isfinite(space.high)):
+            raise ValueError("DreamerV3 needs a Box action space with finite bounds")
+        return int(space.shape[0])
+    raise TypeError(f"DreamerV3 supports Box (1-D) or Discrete action spaces, not {space}")
+
+
+class DreamerPolicy(BasePolicy):
+    """World model + behaviour + LaProp; ``predict`` is recurrent like sb3-contrib's RecurrentPPO."""
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Any = None,
+        size: str = "size1m",
+        config: DreamerConfig | None = None,
+        learning_rate: float = 4e-5,
+    ) -> None:
+        super().__init__(observation_space, action_space, squash_output=False, normalize_images=False)
+        if size not in SIZES:
+            raise ValueError(f"unknown model size {size!r}; choose one of {sorted(SIZES)}")
+        self.size_name = size
+        self.model_size = SIZES[size]
+        self.config = config or DreamerConfig()
+        self.obs_dims = observation_dims(observation_space)
+        self.action_dim = action_dim(action_space)
+        self.discrete = isinstance(action_space, spaces.Discrete)
+        self.world_model = WorldModel(self.obs_dims, self.action_dim, self.model_size, self.config)
+        self.behavior = Behavior(self.world_model.feat_dim, action_space, self.model_size, self.config)
+        self.learning_rate = learning_rate
+        self.optimizer = self.make_optimizer(self.parameters(), learning_rate)
+
+    @property
+    def actor(self):
+        return self.behavior.actor
+
+    @property
+    def critic(self):
+        return self.behavior.critic
+
+    @property
+    def slow_critic(self):
+        return self.behavior.slow_critic
+
+    def make_optimizer(self, params, lr: float) -> LaProp:
+        """LaProp over the trainable tensors among ``params``."""
+        cfg = self.config
+        trainable = [p for p in params if p.requires_grad]
+        return LaProp(trainable, lr=lr, beta1=cfg.beta1, beta2=cfg.beta2, eps=cfg.eps, agc=cfg.agc, warmup=cfg.warmup)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(size=self.size_name, config=self.config, learning_rate=self.learning_rate)
+        return data
+
+    # ----- acting -----------------------------------------------------------------------------
+
+    def initial_state(self, n: int) -> RecurrentState:
+        size = self.model_size
+        return (
+            np.zeros((n, size.deter), np.float32),
+            np.zeros((n, size.stoch * size.classes), np.float32),
+            np.zeros((n, self.action_dim), np.float32),
+        )
+
+    def obs_as_tensors(self, observation: np.ndarray | dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+        """Numpy observations -> flat float32 tensors per key; NaN/inf or wrong shape is an error."""
+        obs = observation if isinstance(observation, dict) else {BOX_KEY: observation}
+        missing = sorted(set(self.obs_dims) - set(obs))
+        if missing:
+            raise KeyError(f"observation lacks keys {missing}")
+        out = {}
+        for key, dim in self.obs_dims.items():
+            value = np.asarray(obs[key], dtype=np.float32)
+            value = value.reshape(-1, dim) if value.size % dim == 0 else value
+            if value.ndim != 2 or value.shape[1] != dim:
+                raise ValueError(f"observation {key!r} has shape {np.shape(obs[key])}; expected (n_envs, {dim})")
+            if not np.isfinite(value).all():
+                raise ValueError(f"observation {key!r} contains NaN or inf")
+            out[key] = torch.as_tensor(value, device=self.device)
+        return out
+
+    def _is_single(self, observation: np.ndarray | dict[str, np.ndarray]) -> bool:
+        """Whether ``observation`` is one unbatched observation rather than one per env."""
+        if isinstance(self.observation_space, spaces.Dict):
+            return all(np.shape(observation[k]) == s.shape for k, s in self.observation_space.spaces.items())
+        return np.shape(observation) == self.observation_space.shape
+
+    @torch.no_grad()
+    def act(
+        self,
+        obs: dict[str, torch.Tensor],
+        state: Latent,
+        prev_action: torch.Tensor,
+        is_first: torch.Tensor,
+        deterministic: bool = False,
+    ) -> tuple[torch.Tensor, Latent]:
+        """One posterior update and one action (normalised: [-1, 1] Box or one-hot) per env."""
+        wm = self.world_model
+        tokens = wm.encoder(obs)
+        state, _ = wm.rssm.observe_step(state, prev_action, tokens, is_first, sample=not deterministic)
+        action = self.actor.sample(state.features(), deterministic=deterministic)
+        if not self.discrete:
+            action = action.clamp(-1.0, 1.0)
+        return action, state
+
+    def to_env_action(self, action: torch.Tensor) -> np.ndarray:
+        """Normalised agent actions -> env actions (index for Discrete, rescaled for Box)."""
+        action = action.cpu().numpy()
+        if not np.isfinite(action).all():
+            raise FloatingPointError("the actor produced NaN or inf actions; training has diverged")
+        if self.discrete:
+            return action.argmax(-1)
+        low, high = self.action_space.low, self.action_space.high
+        return (low + 0.5 * (action + 1.0) * (high - low)).astype(self.action_space.dtype)
+
+    def from_env_action(self, action: np.ndarray) -> np.ndarray:
+        """Env actions -> normalised agent actions; out-of-range or non-finite values are errors."""
+        action = np.asarray(action)
+        if self.discrete:
+            index = action.reshape(-1).astype(np.int64)
+            if (index < 0).any() or (index >= self.action_dim).any():
+                raise ValueError(f"discrete action out of range [0, {self.action_dim}): {index}")
+            return np.eye(self.action_dim, dtype=np.float32)[index]
+        action = action.reshape(-1, self.action_dim).astype(np.float32)
+        if not np.isfinite(action).all():
+            raise ValueError("action contains NaN or inf")
+        low, high = self.action_space.low, self.action_space.high
+        return (2.0 * (action - low) / (high - low) - 1.0).astype(np.float32)
+
+    def predict(  # type: ignore[override]
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: RecurrentState | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, RecurrentState]:
+        """SB3 recurrent predict: ``state`` is ``(h, z, prev_action)``; None starts fresh."""
+        self.set_training_mode(False)
+        obs = self.obs_as_tensors(observation)
+        n = next(iter(obs.values())).shape[0]
+        fresh = state is None
+        if fresh:
+            state = self.initial_state(n)
+        h, z, prev = (torch.as_tensor(np.asarray(x, np.float32), device=self.device) for x in state)
+        if h.shape != (n, self.model_size.deter) or prev.shape != (n, self.action_dim):
+            raise ValueError(f"recurrent state shapes {h.shape}, {z.shape}, {prev.shape} do not match {n} envs")
+        if episode_start is None:
+            episode_start = np.full(n, fresh)
+        is_first = torch.as_tensor(np.asarray(episode_start, bool).reshape(n) | fresh, device=self.device)
+        latent = Latent(h, z.reshape(n, self.model_size.stoch, self.model_size.classes))
+        action, latent = self.act(obs, latent, prev, is_first, deterministic)
+        env_action = self.to_env_action(action)
+        if self._is_single(observation):
+            env_action = env_action[0]
+        new_state = (latent.deter.cpu().numpy(), latent.stoch.flatten(-2).cpu().numpy(), action.cpu().numpy())
+        return env_action, new_state
+
+    def _predict(self, observation, deterministic: bool = False):
+        raise NotImplementedError("DreamerPolicy is recurrent: call predict(obs, state, episode_start)")
+
+
+class MlpPolicy(DreamerPolicy):
+    """DreamerV3 for Box observations."""
+
+
+class MultiInputPolicy(DreamerPolicy):
+    """DreamerV3 for Dict observations of vector entries."""

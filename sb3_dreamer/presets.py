@@ -1,0 +1,110 @@
+"""Model sizes and hyper-parameters of the 2025 DreamerV3 recipe (``danijar/dreamerv3`` configs).
+
+A size fixes the widths; :class:`DreamerConfig` holds everything else. The ``cpu`` preset is
+ours, for tests and quick demos on a laptop-class CPU; its departures from the recipe are listed
+beside :data:`CPU` with what each one costs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields, replace
+
+
+@dataclass(frozen=True)
+class ModelSize:
+    """Widths of every network (the official ``sizeXm`` blocks)."""
+
+    deter: int
+    hidden: int
+    classes: int
+    units: int
+    stoch: int = 32
+    blocks: int = 8
+    encoder_layers: int = 3
+    decoder_layers: int = 3
+    head_layers: int = 1
+    actor_layers: int = 3
+    critic_layers: int = 3
+    bins: int = 255
+
+
+SIZES: dict[str, ModelSize] = {
+    "size1m": ModelSize(deter=512, hidden=64, classes=4, units=64),
+    "size12m": ModelSize(deter=2048, hidden=256, classes=16, units=256),
+    "size25m": ModelSize(deter=3072, hidden=384, classes=24, units=384),
+    "size50m": ModelSize(deter=4096, hidden=512, classes=32, units=512),
+    "size100m": ModelSize(deter=6144, hidden=768, classes=48, units=768),
+    "size200m": ModelSize(deter=8192, hidden=1024, classes=64, units=1024),
+    "size400m": ModelSize(deter=12288, hidden=1536, classes=96, units=1536),
+    # The official ``debug`` block, widened a little so that it can still learn easy tasks.
+    "debug": ModelSize(deter=64, hidden=16, classes=4, units=32, stoch=8, blocks=4, encoder_layers=1,
+                       decoder_layers=1, actor_layers=1, critic_layers=1, bins=31),
+}
+
+
+@dataclass(frozen=True)
+class DreamerConfig:
+    """Every hyper-parameter of the update other than the widths; defaults are the official ones."""
+
+    # Loss scales.
+    scale_rec: float = 1.0
+    scale_rew: float = 1.0
+    scale_con: float = 1.0
+    scale_dyn: float = 1.0
+    scale_rep: float = 0.1
+    scale_policy: float = 1.0
+    scale_value: float = 1.0
+    scale_repval: float = 0.3
+    # RSSM.
+    free_nats: float = 1.0
+    unimix: float = 0.01
+    # Behaviour.
+    imag_length: int = 15
+    imag_last: int = 0  # 0: imagine from every posterior state of the batch
+    horizon: int = 333
+    lam: float = 0.95
+    actent: float = 3e-4
+    slowreg: float = 1.0
+    slow_critic_rate: float = 0.02
+    retnorm_rate: float = 0.01
+    retnorm_limit: float = 1.0
+    retnorm_low: float = 5.0
+    retnorm_high: float = 95.0
+    actor_min_std: float = 0.1
+    actor_max_std: float = 1.0
+    actor_outscale: float = 0.01
+    actor_unimix: float = 0.01
+    # Optimiser.
+    agc: float = 0.3
+    eps: float = 1e-20
+    beta1: float = 0.9
+    beta2: float = 0.999
+    warmup: int = 1000
+
+    def updated(self, **changes: float) -> "DreamerConfig":
+        """A copy with ``changes`` applied; unknown names are an error."""
+        known = {f.name for f in fields(self)}
+        unknown = sorted(set(changes) - known)
+        if unknown:
+            raise ValueError(f"unknown DreamerV3 hyper-parameters {unknown}; known: {sorted(known)}")
+        return replace(self, **changes)
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+#: The paper's recipe as constructor arguments of :class:`~sb3_dreamer.DreamerV3`; size1m is
+#: what the official code uses for proprioceptive control.
+PAPER: dict = dict(size="size1m", batch_size=16, batch_length=64, train_ratio=32.0)
+
+#: For CPUs, tests and quick demos: ``DreamerV3("MlpPolicy", env, **presets.CPU)``. Each
+#: departure from the recipe, with its cost:
+#:   - ``debug`` widths (deter 64, 8 x 4 latents): ~40x fewer FLOPs per step than size1m; enough
+#:     capacity for low-dimensional classic-control tasks, too little for the Newton tasks.
+#:   - batch 8 x 32 instead of 16 x 64: 4x fewer replayed steps per update; noisier gradients.
+#:   - ``imag_last=8``: imagination from the last 8 of 32 posterior states per sequence, 4x fewer
+#:     imagined rollouts; the critic sees fewer start states per update.
+#:   - ``warmup=100``: the learning rate ramps up over 100 instead of 1000 updates, because quick
+#:     runs only make a few thousand updates.
+CPU: dict = dict(size="debug", batch_size=8, batch_length=32, train_ratio=64.0,
+                 config={"imag_last": 8, "warmup": 100})

@@ -1,0 +1,152 @@
+"""Sequence replay on the training device: one ring buffer per environment stream.
+
+Each record is one time step of one environment: its observation, the action then taken, the
+reward that arrived with the observation, the ``is_first``/``is_last``/``is_terminal`` flags, and
+the latest posterior latent computed for it (DreamerV3's replay context: a training sequence
+starts from the stored latent of its first step). Storage is torch tensors on the training
+device; only the small index arrays of a batch are built on the host.
+
+Sampling is uniform over every stored sequence, after an online queue: each newly completed
+stretch of ``length - 1`` steps is trained on once as soon as it exists.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+import torch
+
+FLAGS = ("is_first", "is_last", "is_terminal")
+
+
+class SequenceReplay:
+    """Replay of ``capacity`` steps in total, split evenly over ``n_envs`` streams."""
+
+    def __init__(
+        self,
+        capacity: int,
+        n_envs: int,
+        obs_dims: dict[str, int],
+        action_dim: int,
+        latent_dims: tuple[int, int],
+        device: torch.device | str,
+        with_reward: bool = True,
+        seed: int | None = None,
+    ) -> None:
+        if capacity < n_envs:
+            raise ValueError(f"replay capacity {capacity} is smaller than the number of envs {n_envs}")
+        self.n_envs = n_envs
+        self.stream_length = capacity // n_envs
+        self.device = torch.device(device)
+        self.with_reward = with_reward
+        self.obs_keys = list(obs_dims)
+        shape = (n_envs, self.stream_length)
+        zeros = lambda *dims, dtype=torch.float32: torch.zeros(*shape, *dims, dtype=dtype, device=self.device)  # noqa: E731
+        self.data: dict[str, torch.Tensor] = {k: zeros(d) for k, d in obs_dims.items()}
+        self.data["action"] = zeros(action_dim)
+        if with_reward:
+            self.data["reward"] = zeros()
+        for flag in FLAGS:
+            self.data[flag] = zeros(dtype=torch.bool)
+        self.data["deter"] = zeros(latent_dims[0])
+        self.data["stoch"] = zeros(latent_dims[1])
+        self.written = np.zeros(n_envs, dtype=np.int64)  # records ever written per stream
+        self._online: deque[tuple[int, int]] = deque()
+        self._online_next = np.zeros(n_envs, dtype=np.int64)
+        self._rng = np.random.default_rng(seed)
+
+    def __len__(self) -> int:
+        return int(np.minimum(self.written, self.stream_length).sum())
+
+    @property
+    def capacity(self) -> int:
+        return self.stream_length * self.n_envs
+
+    def add(self, record: dict[str, torch.Tensor], env_ids: np.ndarray | None = None) -> None:
+        """Append one record to each stream in ``env_ids`` (all streams when None).
+
+        ``record`` holds every observation key, ``action``, the flags, and ``reward`` when this
+        replay stores rewards; each tensor has the rows of ``env_ids`` in order.
+        """
+        env_ids = np.arange(self.n_envs) if env_ids is None else np.asarray(env_ids, dtype=np.int64)
+        if len(env_ids) == 0:
+            return
+        expected = set(self.data) - {"deter", "stoch"}
+        missing = sorted(expected - set(record))
+        if missing:
+            raise KeyError(f"replay record lacks {missing}")
+        if not self.with_reward and "reward" in record:
+            raise ValueError("this replay is reward-free and refuses a reward column")
+        rows = torch.as_tensor(env_ids, device=self.device)
+        cols = torch.as_tensor(self.written[env_ids] % self.stream_length, device=self.device)
+        for key in expected:
+            self.data[key][rows, cols] = record[key].to(self.device, self.data[key].dtype)
+        self.data["deter"][rows, cols] = 0.0
+        self.data["stoch"][rows, cols] = 0.0
+        self.written[env_ids] += 1
+
+    def can_sample(self, length: int) -> bool:
+        return bool((np.minimum(self.written, self.stream_length) >= length).any())
+
+    def _enqueue_online(self, length: int) -> None:
+        stride = length - 1
+        while True:
+            ready = self.written - self._online_next >= length
+            if not ready.any():
+                return
+            for env in np.flatnonzero(ready):
+                self._online.append((int(env), int(self._online_next[env])))
+                self._online_next[env] += stride
+
+    def sample(self, batch_size: int, length: int) -> tuple[dict[str, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]:
+        """A batch of (batch_size, length) sequences and its (env, time) index for write-back."""
+        if not self.can_sample(length):
+            raise RuntimeError(f"replay holds no sequence of length {length} yet ({len(self)} steps)")
+        self._enqueue_online(length)
+        oldest = self.written - np.minimum(self.written, self.stream_length)
+        envs, starts = [], []
+        while self._online and len(envs) < batch_size:
+            env, start = self._online.popleft()
+            if start >= oldest[env]:
+                envs.append(env)
+                starts.append(start)
+        uniform = batch_size - len(envs)
+        if uniform:
+            num_starts = np.maximum(np.minimum(self.written, self.stream_length) - length + 1, 0)
+            flat = self._rng.integers(0, num_starts.sum(), uniform)
+            env = np.searchsorted(np.cumsum(num_starts), flat, side="right")
+            offset = flat - (np.cumsum(num_starts) - num_starts)[env]
+            envs.extend(env.tolist())
+            starts.extend((oldest[env] + offset).tolist())
+        env_idx = torch.as_tensor(np.asarray(envs), device=self.device)[:, None]
+        time_idx = torch.as_tensor(
+            (np.asarray(starts)[:, None] + np.arange(length)[None]) % self.stream_length, device=self.device
+        )
+        batch = {k: v[env_idx, time_idx] for k, v in self.data.items()}
+        return batch, (env_idx, time_idx)
+
+    def write_latents(self, index: tuple[torch.Tensor, torch.Tensor], deter: torch.Tensor, stoch: torch.Tensor) -> None:
+        """Store freshly computed posterior latents for the records at ``index``."""
+        env_idx, time_idx = index
+        self.data["deter"][env_idx, time_idx] = deter.detach().to(self.data["deter"].dtype)
+        self.data["stoch"][env_idx, time_idx] = stoch.detach().flatten(-2).to(self.data["stoch"].dtype)
+
+    def state_dict(self) -> dict:
+        return {
+            "data": {k: v.cpu() for k, v in self.data.items()},
+            "written": self.written.copy(),
+            "online": list(self._online),
+            "online_next": self._online_next.copy(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        shapes = {k: tuple(v.shape) for k, v in self.data.items()}
+        given = {k: tuple(v.shape) for k, v in state["data"].items()}
+        if shapes != given:
+            raise ValueError(f"replay buffer does not match this model: expected {shapes}, got {given}")
+        for k, v in state["data"].items():
+            self.data[k].copy_(v.to(self.device))
+        self.written = np.asarray(state["written"], dtype=np.int64).copy()
+        self._online = deque(tuple(x) for x in state["online"])
+        self._online_next = np.asarray(state["online_next"], dtype=np.int64).copy()

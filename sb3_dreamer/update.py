@@ -1,0 +1,137 @@
+"""One DreamerV3 update: world model, imagination, actor and critic, as a single static step.
+
+:class:`DreamerUpdate` computes every loss of the recipe on a replayed batch of shape
+(B, T + 1) (one step of replay context, then T trained steps), back-propagates, steps LaProp and
+the slow critic. The step has static shapes and no host syncs, so on CUDA it is captured once in
+a CUDA graph and replayed afterwards, and its forward runs in bf16 autocast.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from sb3_dreamer.policies import DreamerPolicy
+from sb3_dreamer.world_model import Latent
+
+#: Steps run eagerly on a side stream before capture, so that lazy state (optimiser moments,
+#: cuBLAS workspaces) exists before the graph records.
+_GRAPH_WARMUP = 3
+
+
+@dataclass(frozen=True)
+class LossScales:
+    """Weights of the loss terms; a zero weight skips the term entirely."""
+
+    rec: float = 1.0
+    rew: float = 1.0
+    con: float = 1.0
+    dyn: float = 1.0
+    rep: float = 0.1
+    policy: float = 1.0
+    value: float = 1.0
+    repval: float = 0.3
+
+    @classmethod
+    def from_config(cls, policy: DreamerPolicy) -> "LossScales":
+        c = policy.config
+        return cls(c.scale_rec, c.scale_rew, c.scale_con, c.scale_dyn, c.scale_rep, c.scale_policy,
+                   c.scale_value, c.scale_repval)
+
+    def world_model(self) -> dict[str, float]:
+        return {"rec": self.rec, "rew": self.rew, "con": self.con, "dyn": self.dyn, "rep": self.rep}
+
+
+def dreamer_loss(policy: DreamerPolicy, batch: dict[str, torch.Tensor], scales: LossScales):
+    """Total loss, the posterior latents of the trained steps, and metrics."""
+    cfg = policy.config
+    wm, behavior = policy.world_model, policy.behavior
+    size = policy.model_size
+    B = batch["action"].shape[0]
+    start = Latent(batch["deter"][:, 0], batch["stoch"][:, 0].reshape(B, size.stoch, size.classes))
+    seq = {k: v[:, 1:] for k, v in batch.items() if k not in ("deter", "stoch", "action")}
+    out = wm.loss(seq, start, batch["action"][:, :-1], scales.world_model())
+    post = out.posterior
+    T = post.deter.shape[1]
+    K = min(cfg.imag_last or T, T)
+    starts = Latent(post.deter[:, -K:].reshape(B * K, -1), post.stoch[:, -K:].reshape(B * K, size.stoch, size.classes))
+    feats, actions = behavior.imagine(wm.rssm, starts, cfg.imag_length)
+    actor_loss, critic_loss, start_returns, metrics = behavior.imagination_loss(
+        feats, actions, wm.reward_head, wm.continue_head
+    )
+    total = out.loss + scales.policy * actor_loss.mean() + scales.value * critic_loss.mean()
+    metrics.update(out.metrics)
+    metrics.update(loss_policy=actor_loss.detach().mean(), loss_value=critic_loss.detach().mean())
+    if scales.repval and "reward" in seq:
+        repval = behavior.replay_loss(
+            post.features()[:, -K:],
+            seq["reward"][:, -K:],
+            seq["is_last"][:, -K:],
+            seq["is_terminal"][:, -K:],
+            start_returns.detach().reshape(B, K),
+        )
+        total = total + scales.repval * repval.mean()
+        metrics["loss_repval"] = repval.detach().mean()
+    metrics["loss"] = total.detach()
+    return total, post.detach(), metrics
+
+
+class DreamerUpdate:
+    """Runs :func:`dreamer_loss`, backward, LaProp and the slow critic; captures it on CUDA."""
+
+    def __init__(
+        self,
+        policy: DreamerPolicy,
+        optimizer: torch.optim.Optimizer,
+        scales: LossScales,
+        cuda_graph: bool | None = None,
+        amp: bool | None = None,
+    ) -> None:
+        on_cuda = policy.device.type == "cuda"
+        self.policy = policy
+        self.optimizer = optimizer
+        self.scales = scales
+        self.cuda_graph = on_cuda if cuda_graph is None else cuda_graph
+        self.amp = on_cuda if amp is None else amp
+        if self.cuda_graph and not on_cuda:
+            raise ValueError("cuda_graph=True needs the policy on a CUDA device")
+        self._calls = 0
+        self._graph: torch.cuda.CUDAGraph | None = None
+        self._static_batch: dict[str, torch.Tensor] | None = None
+        self._static_out: tuple[Latent, dict[str, torch.Tensor]] | None = None
+
+    def _step(self, batch: dict[str, torch.Tensor]) -> tuple[Latent, dict[str, torch.Tensor]]:
+        self.optimizer.zero_grad(set_to_none=True)
+        with torch.autocast(self.policy.device.type, dtype=torch.bfloat16, enabled=self.amp):
+            loss, post, metrics = dreamer_loss(self.policy, batch, self.scales)
+        loss.backward()
+        self.optimizer.step()
+        self.policy.behavior.update_slow_critic()
+        return post, metrics
+
+    def __call__(self, batch: dict[str, torch.Tensor]) -> tuple[Latent, dict[str, torch.Tensor]]:
+        """One update on ``batch``; returns the posterior latents (for replay) and metrics."""
+        self.policy.set_training_mode(True)
+        if not self.cuda_graph:
+            return self._step(batch)
+        self._calls += 1
+        if self._graph is not None:
+            for key, value in batch.items():
+                self._static_batch[key].copy_(value)
+            self._graph.replay()
+            return self._static_out
+        if self._calls <= _GRAPH_WARMUP:
+            stream = torch.cuda.Stream()
+            stream.wait_stream(torch.cuda.current_stream())
+            with torch.cuda.stream(stream):
+                out = self._step(batch)
+            torch.cuda.current_stream().wait_stream(stream)
+            return out
+        self._static_batch = {k: v.clone() for k, v in batch.items()}
+        self._graph = torch.cuda.CUDAGraph()
+        self.optimizer.zero_grad(set_to_none=True)
+        with torch.cuda.graph(self._graph):
+            self._static_out = self._step(self._static_batch)
+        self._graph.replay()
+        return self._static_out

@@ -1,0 +1,23 @@
+"""Shared fixtures: one small trained agent for the API tests, so it is built only once."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from sb3_dreamer import DreamerV3, presets
+from tests.toy_envs import PointReach
+
+# Tiny models are launch-bound: one intra-op thread avoids spin-waiting on the 2-core CI machine.
+torch.set_num_threads(1)
+
+#: The CPU preset with the warm-up cut further, for API tests that make a few dozen updates.
+TEST_KWARGS = {**presets.CPU, "learning_starts": 64, "config": {**presets.CPU["config"], "warmup": 10}}
+
+
+@pytest.fixture(scope="session")
+def trained_model() -> DreamerV3:
+    """A CPU-preset agent on PointReach after 300 env steps (a few dozen updates)."""
+    model = DreamerV3("MlpPolicy", PointReach(), seed=0, **TEST_KWARGS)
+    model.learn(300)
+    return model
