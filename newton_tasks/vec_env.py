@@ -412,7 +412,8 @@ class NewtonVecEnv(VecEnv):
         self._renderer = None
 
 
-def make_vec_env(task_id: str, num_envs: int = 1, device: str | None = None, degradation: str | None = None,
+def make_vec_env(task_id: str, num_envs: int = 1, device: str | torch.device | None = None,
+                 degradation: str | None = None,
                  randomize: bool | dict | Any = True, seed: int | None = None, render_mode: str | None = None,
                  capture_graph: bool = True, **overrides) -> NewtonVecEnv:
     """Create ``num_envs`` worlds of task ``task_id`` as one :class:`NewtonVecEnv`.
@@ -420,7 +421,7 @@ def make_vec_env(task_id: str, num_envs: int = 1, device: str | None = None, deg
     Args:
         task_id: a registered id, e.g. ``"OrbitalNavigation-v0"``.
         num_envs: number of parallel worlds.
-        device: Warp device (``"cpu"``, ``"cuda"``, ``"cuda:1"``); ``None`` picks CUDA when available.
+        device: ``"cpu"``, ``"cuda"``, ``"cuda:1"`` or a ``torch.device``; ``None`` picks CUDA when available.
         degradation: a failure mode of the task applied to every world, or ``None``.
         randomize: ``True`` (the task's default domain randomisation), ``False`` (nominal physics),
             a dict changing terms of the default, or a :class:`~newton_tasks.randomization.Randomization`.
@@ -434,5 +435,5 @@ def make_vec_env(task_id: str, num_envs: int = 1, device: str | None = None, deg
     randomization = resolve_randomization(randomize, task_cls.default_randomization)
     if seed is None:
         seed = int(np.random.randint(0, 2**31 - 1))
-    task = task_cls(num_envs, wp.get_device(device or default_device()), config, randomization, seed)
+    task = task_cls(num_envs, wp.get_device(str(device or default_device())), config, randomization, seed)
     return NewtonVecEnv(task, degradation=degradation, render_mode=render_mode, capture_graph=capture_graph)
