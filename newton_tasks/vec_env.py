@@ -430,6 +430,8 @@ def make_vec_env(task_id: str, num_envs: int = 1, device: str | torch.device | N
         capture_graph: record each env step in a Warp graph (much faster; disable to debug kernels).
         **overrides: fields of the task's ``Config`` (e.g. ``episode_steps=100``).
     """
+    if num_envs < 1:
+        raise ValueError(f"num_envs must be >= 1, got {num_envs}")
     task_cls = get_task_class(task_id)
     config = task_cls.Config().replace(**overrides)
     randomization = resolve_randomization(randomize, task_cls.default_randomization)
