@@ -6,9 +6,11 @@ import importlib.util
 import math
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import warp as wp
+from gymnasium.utils.env_checker import check_env
 
 from newton_tasks import make_vec_env
 from newton_tasks.robots import arm
@@ -217,6 +219,12 @@ def test_ik_tracks_a_relative_pose_command_within_1mm(twin_env):
 def test_vec_env_contract(check_vec_env_contract):
     env = make_vec_env(TASK, num_envs=3, device="cpu", seed=0, episode_steps=5)
     check_vec_env_contract(env)
+    env.close()
+
+
+def test_gymnasium_one_world_env_passes_check_env():
+    env = gym.make(f"newton_tasks/{TASK}")
+    check_env(env.unwrapped, skip_render_check=True)
     env.close()
 
 
