@@ -17,6 +17,7 @@ if TYPE_CHECKING:
 TASKS: dict[str, str] = {
     "OrbitalNavigation-v0": "newton_tasks.tasks.orbital_navigation:OrbitalNavigation",
     "Screwdriving-v0": "newton_tasks.tasks.screwdriving:Screwdriving",
+    "PlanetaryTraversal-v0": "newton_tasks.tasks.planetary_traversal:PlanetaryTraversal",
 }
 """Registered task ids and the ``module:Class`` implementing each."""
 

@@ -1,5 +1,10 @@
 """Procedural obstacle course: a seeded heightfield of square tiles, each with one kind of feature.
 
+Each tile also draws a difficulty in [0, 1] that places its feature within the ranges of TASKS.md
+(a 0.05 m step at 0, a 0.2 m step at 1), so every course mixes easy and hard ground. Slopes and steps
+run across one axis of their tile (a ridge or a trench), so a rover crossing the other way meets flat
+ground.
+
 Feature kinds follow TASKS.md section 1: slopes, steps, rough ground, discrete obstacles, rocks, pits
 and waves. Every tile has a flat spawn pad at its centre and meets its neighbours at height zero, so
 the course is continuous. One heightfield is shared by all worlds (MuJoCo-Warp collides against it
@@ -18,6 +23,8 @@ import newton
 
 FEATURES = ("rough", "slope", "steps", "obstacles", "rocks", "pits", "waves")
 """Tile feature kinds."""
+MARS_RED = (0.72, 0.42, 0.26)
+"""Render colour of the course."""
 
 
 @dataclass(frozen=True)
@@ -35,7 +42,10 @@ class TerrainConfig:
     spawn_extent: float = 12.0
     """Spawn pads lie within +-spawn_extent of the origin: 120 s at 0.16 m/s stays on the course."""
     features: tuple[str, ...] = FEATURES
-    """Kinds to draw tiles from (uniformly)."""
+    """Kinds to draw feature tiles from (uniformly)."""
+    feature_spacing: bool = True
+    """Feature tiles on a checkerboard, with lightly rough tiles between them: a rover meets a
+    feature every other tile (~2-3 per 120-s episode) rather than on every tile."""
     slope: tuple[float, float] = (0.2, 0.5)
     step_height: tuple[float, float] = (0.05, 0.2)
     step_width: tuple[float, float] = (0.4, 0.8)
@@ -70,7 +80,9 @@ class Course:
     heights: np.ndarray
     """(n, n) float32 heights [m]; row index along y, column index along x, spanning +-size / 2."""
     kinds: np.ndarray
-    """(tiles, tiles) index into ``FEATURES`` of each tile (row along y)."""
+    """(tiles, tiles) index into ``FEATURES`` of each tile (row along y); -1 for a spacing tile."""
+    difficulty: np.ndarray
+    """(tiles, tiles) difficulty in [0, 1] of each tile: where in its ranges the tile's feature lies."""
     spawn_xyz: np.ndarray
     """(num_pads, 3) float32 centres of the spawn pads (x, y, ground height)."""
     config: TerrainConfig
@@ -89,21 +101,30 @@ class Course:
         )
 
 
-def _tile_features(cfg: TerrainConfig, rng: np.random.Generator) -> dict[str, Callable[[np.ndarray, np.ndarray], np.ndarray]]:
-    """Height functions of each feature kind over tile-local coordinates (u, v) in [-tile/2, tile/2]."""
+def _tile_features(cfg: TerrainConfig, rng: np.random.Generator) -> dict[str, Callable[..., np.ndarray]]:
+    """Height functions ``f(u, v, difficulty)`` of each feature kind over tile-local coordinates (u, v)
+    in [-tile/2, tile/2]; ``difficulty`` in [0, 1] moves each range from its low to its high end."""
     half = cfg.tile / 2
     pad = cfg.pad_radius
 
-    def ring(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """Distance inward from the tile edge, zero on the edge, capped at the pad."""
-        return np.minimum(half - np.maximum(np.abs(u), np.abs(v)), half - pad)
+    def span(bounds: tuple[float, float], d: float) -> float:
+        return bounds[0] + d * (bounds[1] - bounds[0])
+
+    def up_to(bounds: tuple[float, float], d: float) -> float:
+        """A random value between the low end and the difficulty's point of the range."""
+        return rng.uniform(bounds[0], span(bounds, d))
+
+    def ridge(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Distance inward from the two tile edges across a random axis, capped at the pad."""
+        across = u if rng.random() < 0.5 else v
+        return np.minimum(half - np.abs(across), half - pad)
 
     def outside_pad(u: np.ndarray, v: np.ndarray, width: float = 0.3) -> np.ndarray:
         """0 on the pad, rising to 1 over ``width`` beyond it."""
         return np.clip((np.maximum(np.abs(u), np.abs(v)) - pad) / width, 0.0, 1.0)
 
     def placed(u, v, count, draw):
-        """Sum of ``count`` features placed at random away from the pad; draw(du, dv) -> heights."""
+        """Sum of ``count`` features placed at random away from the pad; draw(z, du, dv) -> heights."""
         z = np.zeros_like(u)
         for _ in range(count):
             while True:
@@ -113,45 +134,45 @@ def _tile_features(cfg: TerrainConfig, rng: np.random.Generator) -> dict[str, Ca
             z = draw(z, u - cu, v - cv)
         return z
 
-    def rough(u, v):
-        amp = rng.uniform(*cfg.rough_height)
+    def rough(u, v, d):
+        amp = span(cfg.rough_height, d)
         coarse = rng.uniform(0.0, amp, (int(cfg.tile / 0.2) + 1,) * 2)
         iu = np.clip(((u + half) / 0.2).astype(int), 0, coarse.shape[0] - 1)
         iv = np.clip(((v + half) / 0.2).astype(int), 0, coarse.shape[0] - 1)
         return coarse[iv, iu] * outside_pad(u, v)
 
-    def slope(u, v):
-        return rng.choice((-1.0, 1.0)) * rng.uniform(*cfg.slope) * ring(u, v)
+    def slope(u, v, d):
+        return rng.choice((-1.0, 1.0)) * span(cfg.slope, d) * ridge(u, v)
 
-    def steps(u, v):
-        height, width = rng.uniform(*cfg.step_height), rng.uniform(*cfg.step_width)
-        return rng.choice((-1.0, 1.0)) * height * np.floor(ring(u, v) / width)
+    def steps(u, v, d):
+        height, width = span(cfg.step_height, d), rng.uniform(*cfg.step_width)
+        return rng.choice((-1.0, 1.0)) * height * np.floor(ridge(u, v) / width)
 
-    def obstacles(u, v):
+    def obstacles(u, v, d):
         def box(z, du, dv):
             sx, sy = rng.uniform(*cfg.obstacle_size, 2) / 2
             inside = (np.abs(du) < sx) & (np.abs(dv) < sy)
-            return np.where(inside, np.maximum(z, rng.uniform(*cfg.obstacle_height)), z)
+            return np.where(inside, np.maximum(z, up_to(cfg.obstacle_height, d)), z)
 
-        return placed(u, v, int(rng.integers(4, 10)), box)
+        return placed(u, v, 2 + round(6 * d), box)
 
-    def rocks(u, v):
+    def rocks(u, v, d):
         def rock(z, du, dv):
-            r, h = rng.uniform(*cfg.rock_radius), rng.uniform(*cfg.rock_height)
+            r, h = rng.uniform(*cfg.rock_radius), up_to(cfg.rock_height, d)
             return np.maximum(z, h * np.sqrt(np.clip(1.0 - (du**2 + dv**2) / r**2, 0.0, None)))
 
-        return placed(u, v, int(rng.integers(6, 16)), rock)
+        return placed(u, v, 4 + round(10 * d), rock)
 
-    def pits(u, v):
+    def pits(u, v, d):
         def pit(z, du, dv):
             sx, sy = rng.uniform(*cfg.pit_size, 2) / 2
             inside = (np.abs(du) < sx) & (np.abs(dv) < sy)
-            return np.where(inside, np.minimum(z, -rng.uniform(*cfg.pit_depth)), z)
+            return np.where(inside, np.minimum(z, -up_to(cfg.pit_depth, d)), z)
 
-        return placed(u, v, int(rng.integers(3, 7)), pit)
+        return placed(u, v, 1 + round(4 * d), pit)
 
-    def waves(u, v):
-        amp = rng.uniform(*cfg.wave_amplitude)
+    def waves(u, v, d):
+        amp = span(cfg.wave_amplitude, d)
         ku, kv = rng.integers(1, 4, 2)
         w = np.sin(np.pi * ku * (u + half) / cfg.tile) * np.sin(np.pi * kv * (v + half) / cfg.tile)
         return amp * w * outside_pad(u, v, width=0.6)
@@ -178,11 +199,16 @@ def generate_course(cfg: TerrainConfig = TerrainConfig(), seed: int = 0) -> Cour
     u, v = np.meshgrid(local, local)
     features = _tile_features(cfg, rng)
     kinds = rng.integers(0, len(cfg.features), (tiles, tiles))
+    difficulty = rng.uniform(0.0, 1.0, (tiles, tiles))
     pad_heights = np.zeros((tiles, tiles))
     background = rng.uniform(0.0, cfg.background_rough, heights.shape)
     for ty in range(tiles):
         for tx in range(tiles):
-            z = features[cfg.features[kinds[ty, tx]]](u, v)
+            if cfg.feature_spacing and (tx + ty) % 2 == 0:
+                kinds[ty, tx] = -1
+                z = np.zeros_like(u)
+            else:
+                z = features[cfg.features[kinds[ty, tx]]](u, v, difficulty[ty, tx])
             rows = slice(ty * per_tile, (ty + 1) * per_tile + 1)
             cols = slice(tx * per_tile, (tx + 1) * per_tile + 1)
             pad = np.maximum(np.abs(u), np.abs(v)) <= cfg.pad_radius
@@ -192,8 +218,9 @@ def generate_course(cfg: TerrainConfig = TerrainConfig(), seed: int = 0) -> Cour
     cx, cy = np.meshgrid(centres, centres)
     spawnable = (np.abs(cx) <= cfg.spawn_extent) & (np.abs(cy) <= cfg.spawn_extent)
     spawn = np.stack([cx[spawnable], cy[spawnable], pad_heights[spawnable]], axis=1).astype(np.float32)
-    kind_index = np.array([FEATURES.index(k) for k in cfg.features])[kinds]
-    return Course(heights=heights.astype(np.float32), kinds=kind_index, spawn_xyz=spawn, config=cfg)
+    kind_index = np.where(kinds >= 0, np.array([FEATURES.index(k) for k in cfg.features])[kinds], -1)
+    return Course(heights=heights.astype(np.float32), kinds=kind_index, difficulty=difficulty, spawn_xyz=spawn,
+                  config=cfg)
 
 
 def flat_course(cfg: TerrainConfig = TerrainConfig()) -> Course:
@@ -204,7 +231,8 @@ def flat_course(cfg: TerrainConfig = TerrainConfig()) -> Course:
     cx, cy = np.meshgrid(centres, centres)
     spawnable = (np.abs(cx) <= cfg.spawn_extent) & (np.abs(cy) <= cfg.spawn_extent)
     spawn = np.stack([cx[spawnable], cy[spawnable], np.zeros(spawnable.sum())], axis=1).astype(np.float32)
-    return Course(heights=np.zeros((n, n), np.float32), kinds=np.zeros((tiles, tiles), int), spawn_xyz=spawn, config=cfg)
+    return Course(heights=np.zeros((n, n), np.float32), kinds=np.zeros((tiles, tiles), int),
+                  difficulty=np.zeros((tiles, tiles)), spawn_xyz=spawn, config=cfg)
 
 
 def incline_course(cfg: TerrainConfig = TerrainConfig(), grade: float = 0.3) -> Course:
@@ -220,7 +248,7 @@ def incline_course(cfg: TerrainConfig = TerrainConfig(), grade: float = 0.3) -> 
     heights = np.tile((grade * x).astype(np.float32), (n, 1))
     spawn = flat.spawn_xyz.copy()
     spawn[:, 2] = grade * spawn[:, 0] + grade * 0.4
-    return Course(heights=heights, kinds=flat.kinds, spawn_xyz=spawn, config=cfg)
+    return Course(heights=heights, kinds=flat.kinds, difficulty=flat.difficulty, spawn_xyz=spawn, config=cfg)
 
 
 def add_course(builder: newton.ModelBuilder, course: Course) -> int:
@@ -234,4 +262,4 @@ def add_course(builder: newton.ModelBuilder, course: Course) -> int:
         data=course.heights, nrow=n, ncol=n, hx=cfg.size / 2, hy=cfg.size / 2, min_z=low, max_z=high
     )
     shape_cfg = newton.ModelBuilder.ShapeConfig(mu=cfg.friction)
-    return builder.add_shape_heightfield(xform=wp.transform_identity(), heightfield=field, cfg=shape_cfg)
+    return builder.add_shape_heightfield(xform=wp.transform_identity(), heightfield=field, cfg=shape_cfg, color=MARS_RED)

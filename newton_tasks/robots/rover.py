@@ -64,12 +64,12 @@ class RoverGeometry:
     """Dimensions [m] and masses [kg] of the rover (TASKS.md proposal: ~15 kg in total)."""
 
     chassis_half: tuple[float, float, float] = (0.2, 0.15, 0.075)
-    chassis_mass: float = 8.0
+    chassis_mass: float = 6.0
     axle_x: float = 0.25
     """Gimbal pivots at +-axle_x along the chassis."""
     pivot_z: float = -0.06
     """Gimbal pivots and steer joints, below the chassis centre."""
-    track_half: float = 0.25
+    track_half: float = 0.3
     """Steer joints at +-track_half across the axle."""
     wheel_drop: float = 0.04
     """Wheel centre below its steer joint."""
@@ -77,7 +77,8 @@ class RoverGeometry:
     gimbal_mass: float = 0.5
     axle_mass: float = 1.0
     steer_mass: float = 0.25
-    wheel_mass: float = 0.75
+    wheel_mass: float = 1.25
+    """Wheel with its hub motor: heavy wheels keep the centre of mass low (fewer rollovers)."""
 
     @property
     def total_mass(self) -> float:
@@ -97,14 +98,17 @@ def add_rover(
     builder: newton.ModelBuilder,
     geometry: RoverGeometry = RoverGeometry(),
     *,
+    base_height: float = 0.0,
     wheel_mu: float = 0.8,
     armature: float = 0.1,
 ) -> dict[str, int]:
-    """Add one rover (free base at the origin, chassis at ride height) to ``builder``.
+    """Add one rover to ``builder``: free base, chassis at ride height above ``base_height``.
 
     Wheel drives are built as POSITION_VELOCITY actuators with zero stiffness so that a wheel can be
     locked at run time by raising its stiffness (MuJoCo fixes the actuator set at build time).
-    Returns the builder's joint index of every actuated joint, by name.
+    ``armature`` is the reflected inertia of the geared joint motors [kg m^2]; it keeps the stiff
+    SRB drive gains stable at 100 Hz solver steps. Returns the builder's joint index of every
+    actuated joint, by name.
     """
     g = geometry
     hx, hy, hz = g.chassis_half
@@ -116,7 +120,7 @@ def add_rover(
         cfg.density = _box_density(mass, *half)
         builder.add_shape_box(body, hx=half[0], hy=half[1], hz=half[2], cfg=cfg)
 
-    z0 = g.ride_height
+    z0 = base_height + g.ride_height
     chassis = builder.add_link(xform=wp.transform((0.0, 0.0, z0), wp.quat_identity()), label="chassis")
     chassis_cfg = solid.copy()
     chassis_cfg.density = _box_density(g.chassis_mass, hx, hy, hz)

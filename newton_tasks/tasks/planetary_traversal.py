@@ -253,14 +253,18 @@ class PlanetaryTraversal(Task):
         return builder
 
     def build_template(self, builder: newton.ModelBuilder) -> None:
-        self.joint_index = rover.add_rover(builder, self.geometry)
+        # built clear above the course, so that the initial MuJoCo contact count stays small
+        base = float(self.course.heights.max()) + 1.0
+        self.joint_index = rover.add_rover(builder, self.geometry, base_height=base)
 
     def build_scene(self, scene: newton.ModelBuilder) -> None:
         add_course(scene, self.course)
 
     def create_solver(self, model: newton.Model) -> newton.solvers.SolverBase:
         # Per world: 4 wheels and the chassis, up to 4 heightfield contacts each, 4 rows per contact.
-        return newton.solvers.SolverMuJoCo(model, nconmax=24, njmax=120)
+        # impratio 10 stiffens friction against normal forces: without it MuJoCo's soft friction lets
+        # a braked rover creep down a 0.3 slope at ~2 mm/s.
+        return newton.solvers.SolverMuJoCo(model, nconmax=24, njmax=120, impratio=10.0)
 
     def setup(self, sim: Sim) -> None:
         super().setup(sim)

@@ -1,0 +1,99 @@
+"""A scripted rover controller on ``PlanetaryTraversal-v0``: nominal rover vs ``wheel_failure``.
+
+The controller sees only the observations: constant full drive on every wheel, and four-wheel
+steering proportional to the heading error and the lateral distance to the line. On the nominal
+rover it tracks the line across the obstacle course; with the front-right wheel seized it drags
+that wheel, slows down and veers, so its progress drops.
+
+    python examples/scripted_rover.py --worlds 16 --seconds 120
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+
+import numpy as np
+
+from newton_tasks import NewtonVecEnv, make_vec_env
+
+STEER_ACTION_SCALE = 0.7854
+"""Radians of steer-target change per unit action (TASKS.md)."""
+SUSPENSION_ACTION_SCALE = np.array([0.5236, 0.5236, 0.2618, 0.2618])
+"""Radians of target change per unit action of suspension yaw (front, rear) and roll (front, rear)."""
+STEER = slice(4, 8)
+SUSPENSION = slice(8, 12)
+STEER_SIGN = np.array([1.0, 1.0, -1.0, -1.0])
+"""Front wheels steer into the turn, rear wheels against it (four-wheel steering)."""
+
+
+class ScriptedRover:
+    """Proportional line tracking from observations, vectorised over worlds; the suspension is held
+    at neutral (its targets are relative, so a zero action would let it creep under load).
+
+    Args:
+        heading_gain: steer angle per radian of heading error.
+        lateral_gain: steer angle per metre of lateral distance.
+        max_steer: largest steer angle commanded, radians.
+        drive: wheel action (1 = 90 deg/s, 0.157 m/s on 0.1 m wheels).
+    """
+
+    def __init__(self, heading_gain: float = 1.0, lateral_gain: float = 1.5, max_steer: float = 0.5,
+                 drive: float = 1.0):
+        self.heading_gain = heading_gain
+        self.lateral_gain = lateral_gain
+        self.max_steer = max_steer
+        self.drive = drive
+
+    def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        state, proprio = obs["state"], obs["proprio"]
+        lateral = 2.0 * state[:, 0]  # left of the line positive
+        # robot -> target rotation: its first column is the line direction in the body frame
+        heading_error = np.arctan2(state[:, 2], state[:, 1])  # positive: the line points to the left
+        steer = np.clip(self.heading_gain * heading_error - self.lateral_gain * lateral, -self.max_steer, self.max_steer)
+        steer_q = proprio[:, 6 + STEER.start:6 + STEER.stop]
+        actions = np.zeros((len(state), 12), dtype=np.float32)
+        actions[:, 0:4] = self.drive
+        actions[:, STEER] = np.clip((steer[:, None] * STEER_SIGN - steer_q) / STEER_ACTION_SCALE, -1.0, 1.0)
+        suspension_q = proprio[:, 6 + SUSPENSION.start:6 + SUSPENSION.stop]
+        actions[:, SUSPENSION] = np.clip(-suspension_q / SUSPENSION_ACTION_SCALE, -1.0, 1.0)
+        return actions
+
+
+def run_episode(env: NewtonVecEnv, controller: ScriptedRover, steps: int) -> tuple[float, np.ndarray]:
+    """Run ``steps`` env steps from a reset; returns the mean progress and each world's mean progress."""
+    obs = env.reset()
+    total = np.zeros(env.num_envs)
+    for _ in range(steps):
+        obs, _, _, infos = env.step(controller(obs))
+        total += np.array([info["progress"] for info in infos])
+    per_world = total / steps
+    return float(per_world.mean()), per_world
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, float]:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--worlds", type=int, default=16)
+    parser.add_argument("--seconds", type=float, default=120.0, help="episode length to run")
+    parser.add_argument("--device", default=None)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-randomize", action="store_true", help="nominal physics (no domain randomisation)")
+    args = parser.parse_args(argv)
+
+    controller = ScriptedRover()
+    results = {}
+    for degradation in (None, "wheel_failure"):
+        env = make_vec_env("PlanetaryTraversal-v0", num_envs=args.worlds, device=args.device, seed=args.seed,
+                           degradation=degradation, randomize=not args.no_randomize)
+        steps = round(args.seconds / env.control_dt)
+        mean, per_world = run_episode(env, controller, steps)
+        env.close()
+        name = degradation or "nominal"
+        results[name] = mean
+        print(f"{name:14s} progress {mean:.3f}  (worlds: min {per_world.min():.3f}, max {per_world.max():.3f}; "
+              f"{args.worlds} worlds x {args.seconds:.0f} s)")
+    return results
+
+
+if __name__ == "__main__":
+    main()
