@@ -7,9 +7,15 @@ model's gravity to zero), so link inertias only shape the dynamics, never a sag.
 
 The screwdriver is its own body on a fixed *mount* joint at the flange (link 7 + 0.107 m along z,
 yaw -45 deg). A bent tool is a rotation of that mount joint about the flange x-axis, which lives in
-the physical model only; the functions here (``tcp_nominal``, ``relative_pose_ik_kernel``) always
-use the unbent kinematics, as the robot's controller would. The bit is a velocity-driven revolute
-joint about the tool axis; its tip, the tool centre point (TCP), is 0.075 m from the flange.
+the physical model only; the kinematics here (``panda_tcp``, ``panda_jacobian``, the IK and TCP
+kernels, ``NominalKinematics``) always use the unbent tool, as the robot's controller would. The bit
+is a velocity-driven revolute joint about the tool axis (a 5 mm hex, up to 4 pi rad/s, 100 N m,
+kd 5000); its tip, the tool centre point (TCP), is 0.075 m from the flange.
+
+Differential IK: each control step, one damped least-squares step
+``dq = J^T (J J^T + lambda^2 I)^-1 e`` toward a commanded TCP pose, all worlds in one kernel. The
+drives are heavily overdamped (kd / kp = 0.2 s), so a joint moves at about ``(kp / kd) * offset``;
+the step is scaled so that no joint's offset asks for more than its velocity limit.
 """
 
 from __future__ import annotations

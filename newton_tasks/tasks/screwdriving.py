@@ -22,6 +22,16 @@ alignment with straight down, etc. The bolt cannot tilt in this model, so SRB's 
 identically zero and omitted; its bound (64) still counts in the normaliser, the sum of all term
 bounds times the episode length, so that an episode's return lies in [-1, 1].
 Progress: the fraction of the 3.75 mm travel driven.
+
+Choices where TASKS.md leaves room: the action moves a persistent command rather than the measured
+TCP, because the overdamped drives lag by ~0.2 s and a command relative to the measured pose would
+stop the arm half-way whenever the action returns to zero. "Robot contact" is the tool pressing on
+the fixture plate, "tool-bolt contact" the mean force between bit and bolt (sigmoid steepness
+1 / N); the screwing term is clamped at 512 (4 pi rad/s); the depth term pays when the tip is within
+1 cm of the socket floor (the bolt is always upright). Domain randomisation: link, tool and bit
+masses and inertias x U(0.8, 1.2), centres of mass +-1 cm, friction U(0.4, 1.0) (it scales the
+thread's running torque), and a persistent wrench on the tool (+-5 N, +-0.2 N m per axis) redrawn
+every 2-5 s; gravity terms are off, as the arm is gravity-free.
 """
 
 from __future__ import annotations

@@ -55,7 +55,7 @@ def remaining_travel(obs) -> np.ndarray:
 
 def drive(env, controller, obs, steps, *, turn=None, obs_offset=None, record=None):
     """Step ``env`` with ``controller``; ``turn`` forces the bit command, ``obs_offset`` biases the socket it sees,
-    ``record(obs)`` is called after every step."""
+    ``record(obs)`` is called after every step. Returns the last observations, progress and rewards."""
     for _ in range(steps):
         seen = {k: v.copy() for k, v in obs.items()}
         if obs_offset is not None:
@@ -63,10 +63,10 @@ def drive(env, controller, obs, steps, *, turn=None, obs_offset=None, record=Non
         actions = controller(seen)
         if turn is not None:
             actions[:, 6] = -1.0 if turn else 1.0
-        obs, _, _, infos = env.step(actions)
+        obs, reward, _, infos = env.step(actions)
         if record is not None:
             record(obs)
-    return obs, np.array([info["progress"] for info in infos])
+    return obs, np.array([info["progress"] for info in infos]), reward
 
 
 @pytest.fixture(scope="module")
@@ -76,22 +76,24 @@ def screw_run():
     controller = scripted.ScriptedScrewdriver()
     obs = env.reset()
     controller.reset(obs)
-    obs, _ = drive(env, controller, obs, 150, turn=False)
-    out = {"engagement_before": float(env.task.engagement.numpy()[0]), "travel_before": remaining_travel(obs)[0]}
+    obs, _, reward = drive(env, controller, obs, 150, turn=False)
+    out = {"engagement_before": float(env.task.engagement.numpy()[0]), "travel_before": remaining_travel(obs)[0],
+           "reward_engaged": reward[0] * env.task.config.episode_steps}
     start_angle, start_travel = bit_angle(env)[0], remaining_travel(obs)[0]
     turned = 0
     while bit_angle(env)[0] - start_angle < 2 * math.pi:
-        obs, _ = drive(env, controller, obs, 1, turn=True)
+        obs, _, _ = drive(env, controller, obs, 1, turn=True)
         turned += 1
         assert turned < 100, "the bit did not complete a turn"
-    obs, _ = drive(env, controller, obs, 2, turn=False)
+    obs, _, _ = drive(env, controller, obs, 2, turn=False)
     out["bit_turns"] = (bit_angle(env)[0] - start_angle) / (2 * math.pi)
     out["advance"] = start_travel - remaining_travel(obs)[0]
-    obs, progress = drive(env, controller, obs, 150)
+    obs, progress, reward = drive(env, controller, obs, 150)
     out["seated_progress"] = progress[0]
+    out["reward_seated"] = reward[0] * env.task.config.episode_steps
     out["seated_travel"] = remaining_travel(obs)[0]
     angle, spin_start = env.task.bolt_angle.numpy()[0], bit_angle(env)[0]
-    obs, progress = drive(env, controller, obs, 50, turn=True)
+    obs, progress, _ = drive(env, controller, obs, 50, turn=True)
     out["overdriven_progress"] = progress[0]
     out["overdriven_bolt_angle_change"] = env.task.bolt_angle.numpy()[0] - angle
     out["overdriven_bit_turns"] = (bit_angle(env)[0] - spin_start) / (2 * math.pi)
@@ -121,6 +123,12 @@ def test_bolt_stops_when_seated(screw_run):
     np.testing.assert_allclose(screw_run["overdriven_bolt_speed_obs"], 0.0, atol=1e-6)
 
 
+def test_reward_pays_for_seating(screw_run):
+    """Per-step reward x episode length: the depth term (2048 of 3460.5) dominates once seated."""
+    assert screw_run["reward_seated"] > 0.7
+    assert screw_run["reward_engaged"] < 0.2
+
+
 @pytest.fixture(scope="module")
 def random_env():
     """Four worlds with the default domain randomisation."""
@@ -142,7 +150,7 @@ def test_lateral_offset_beyond_clearance_does_not_turn(random_env):
         push[:] = np.maximum(push, obs["state"][:, 23])
         engagement[:] = np.maximum(engagement, random_env.task.engagement.numpy())
 
-    obs, progress = drive(random_env, controller, obs, 300, obs_offset=offsets, record=record)
+    obs, progress, _ = drive(random_env, controller, obs, 300, obs_offset=offsets, record=record)
     assert progress[0] >= 0.9 and progress[1] >= 0.9
     np.testing.assert_array_equal(progress[2:], 0.0)
     # the offset bits press on the head (tool contact force > 5 N up) but never grip
