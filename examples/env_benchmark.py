@@ -34,6 +34,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
+HEADER = f"{'worlds':>8} {'build s':>8} {'step_torch env-steps/s':>24} {'step (numpy) env-steps/s':>26}"
+
+
 def steps_per_second(step: Callable[[int], None], seconds: float, sync: Callable[[], None]) -> float:
     """Calls ``step(i)`` until ``seconds`` have passed (after 5 warm-up calls); returns calls per second."""
     for i in range(5):
@@ -56,33 +59,34 @@ def device_name(device: wp.context.Device) -> str:
     return f"CPU ({platform.machine()}, {os.cpu_count()} cores; Warp's CPU kernels use one)"
 
 
+def time_world_count(args: argparse.Namespace, worlds: int, print_header: bool) -> dict[str, float]:
+    """Build an env of ``worlds`` worlds and time both paths."""
+    start = time.perf_counter()
+    env = make_vec_env(args.env, num_envs=worlds, device=args.device, seed=0, capture_graph=not args.no_graph)
+    build = time.perf_counter() - start
+    if print_header:
+        print(f"{args.env} on {device_name(env.sim_device)}, graph capture {'off' if args.no_graph else 'on'}")
+        print(HEADER)
+    sync = (lambda: torch.cuda.synchronize(env.device)) if env.device.type == "cuda" else (lambda: None)
+    generator = torch.Generator(device=env.device).manual_seed(0)
+    actions = torch.rand((8, worlds, *env.action_space.shape), generator=generator, device=env.device) * 2 - 1
+    env.reset_torch()
+    torch_rate = steps_per_second(lambda i: env.step_torch(actions[i % 8]), args.seconds, sync) * worlds
+    numpy_rate = float("nan")
+    if worlds <= args.numpy_max_worlds:
+        actions_np = actions.cpu().numpy()
+        env.reset()
+        numpy_rate = steps_per_second(lambda i: env.step(actions_np[i % 8]), args.seconds, sync) * worlds
+    env.close()
+    print(f"{worlds:>8} {build:>8.1f} {torch_rate:>24,.0f} {numpy_rate:>26,.0f}", flush=True)
+    return {"worlds": worlds, "build_s": build, "step_torch": torch_rate, "step_numpy": numpy_rate}
+
+
 def main(argv: Sequence[str] | None = None) -> list[dict[str, float]]:
     """Run the benchmark and print the table; returns one dict per world count."""
     args = parse_args(argv)
     torch.set_num_threads(1)
-    rows = []
-    header = f"{'worlds':>8} {'build s':>8} {'step_torch env-steps/s':>24} {'step (numpy) env-steps/s':>26}"
-    for worlds in args.worlds:
-        start = time.perf_counter()
-        env = make_vec_env(args.env, num_envs=worlds, device=args.device, seed=0, capture_graph=not args.no_graph)
-        build = time.perf_counter() - start
-        if not rows:
-            print(f"{args.env} on {device_name(env.sim_device)}, graph capture {'off' if args.no_graph else 'on'}")
-            print(header)
-        sync = (lambda: torch.cuda.synchronize(env.device)) if env.device.type == "cuda" else (lambda: None)
-        generator = torch.Generator(device=env.device).manual_seed(0)
-        actions = torch.rand((8, worlds, *env.action_space.shape), generator=generator, device=env.device) * 2 - 1
-        env.reset_torch()
-        torch_rate = steps_per_second(lambda i: env.step_torch(actions[i % 8]), args.seconds, sync) * worlds
-        numpy_rate = float("nan")
-        if worlds <= args.numpy_max_worlds:
-            actions_np = actions.cpu().numpy()
-            env.reset()
-            numpy_rate = steps_per_second(lambda i: env.step(actions_np[i % 8]), args.seconds, sync) * worlds
-        env.close()
-        rows.append({"worlds": worlds, "build_s": build, "step_torch": torch_rate, "step_numpy": numpy_rate})
-        print(f"{worlds:>8} {build:>8.1f} {torch_rate:>24,.0f} {numpy_rate:>26,.0f}", flush=True)
-    return rows
+    return [time_world_count(args, worlds, print_header=(i == 0)) for i, worlds in enumerate(args.worlds)]
 
 
 if __name__ == "__main__":

@@ -204,7 +204,9 @@ def _events_kernel(
         wrench_timer[w] = wrench_timer[w] - control_dt
         if wrench_timer[w] <= 0.0:
             wrench_timer[w] = wp.lerp(wrench_interval[0], wrench_interval[1], wp.randf(s))
-            persistent[w] = wp.spatial_vector(symmetric_vec3(wrench_force, wp.randf(s), wp.randf(s), wp.randf(s)), symmetric_vec3(wrench_torque, wp.randf(s), wp.randf(s), wp.randf(s)))
+            force = symmetric_vec3(wrench_force, wp.randf(s), wp.randf(s), wp.randf(s))
+            torque = symmetric_vec3(wrench_torque, wp.randf(s), wp.randf(s), wp.randf(s))
+            persistent[w] = wp.spatial_vector(force, torque)
     total = persistent[w]
     if push_on != 0:
         push_timer[w] = push_timer[w] - control_dt

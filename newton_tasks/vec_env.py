@@ -396,7 +396,8 @@ class NewtonVecEnv(VecEnv):
         """RGB image (H, W, 3) uint8 of world :attr:`render_world`."""
         mode = mode or self.render_mode
         if mode != "rgb_array":
-            raise ValueError(f"NewtonVecEnv renders only 'rgb_array' (got {mode!r}); create it with render_mode='rgb_array'")
+            raise ValueError(f"NewtonVecEnv renders only 'rgb_array' (got {mode!r}); "
+                             "create it with render_mode='rgb_array'")
         if self._renderer is None:
             from .render import Renderer
 

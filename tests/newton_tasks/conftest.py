@@ -42,7 +42,8 @@ def _check_vec_env_contract(env: NewtonVecEnv, steps: int | None = None) -> None
     """
     W, space = env.num_envs, env.observation_space
     assert isinstance(space, gym.spaces.Dict) and isinstance(env.action_space, gym.spaces.Box)
-    assert env.action_space.dtype == np.float32 and np.all(env.action_space.low == -1) and np.all(env.action_space.high == 1)
+    assert env.action_space.dtype == np.float32
+    assert np.all(env.action_space.low == -1) and np.all(env.action_space.high == 1)
     T = steps or env.task.config.episode_steps
     obs = env.reset()
     for key, box in space.spaces.items():

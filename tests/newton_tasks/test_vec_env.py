@@ -110,8 +110,8 @@ def test_step_torch_matches_step():
         np.testing.assert_array_equal(done_np, (terminated_t | truncated_t).numpy())
         np.testing.assert_array_equal([i["progress"] for i in infos], info_t["progress"].numpy())
         for w in np.flatnonzero(done_np):
-            for k in obs_np:
-                np.testing.assert_array_equal(infos[w]["terminal_observation"][k], info_t["terminal_observation"][k][w].numpy())
+            for k, terminal in info_t["terminal_observation"].items():
+                np.testing.assert_array_equal(infos[w]["terminal_observation"][k], terminal[w].numpy())
             assert infos[w]["episode"]["r"] == pytest.approx(float(info_t["episode"]["r"][w]))
     numpy_env.close()
     torch_env.close()
