@@ -187,3 +187,20 @@ def test_termination_ends_the_episode_without_truncation():
         assert info["terminal_observation"]["velocity"][2] < -0.9
     np.testing.assert_array_equal(obs["velocity"], 0.0)  # the new episodes start at rest
     env.close()
+
+
+def test_odd_number_of_solver_steps_replays_like_eager_execution():
+    """With 3 solver steps per env step the env copies the last substep back into its state buffer."""
+    pushes = Randomization.off().replace(push_interval=(0.04, 0.08), push_linear=(0.5, 0.5, 0.5))
+    envs = []
+    for capture in (True, False):
+        task = Drop(4, wp.get_device("cpu"), DropConfig(decimation=3, floor=-100.0), pushes, seed=3)
+        envs.append(NewtonVecEnv(task, capture_graph=capture))
+    assert envs[0]._graph is not None and envs[1]._graph is None
+    trajectories = []
+    for env in envs:
+        env.reset()
+        trajectories.append([env.step(np.zeros((4, 1), dtype=np.float32))[0]["velocity"] for _ in range(12)])
+        env.close()
+    np.testing.assert_array_equal(trajectories[0], trajectories[1])
+    assert np.abs(trajectories[0][-1]).max() > 0.1
