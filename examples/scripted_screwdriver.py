@@ -69,7 +69,8 @@ class ScriptedScrewdriver:
     """
 
     def __init__(self, action_scale: float = 0.1, hover: float = 0.01, preload: float = 0.002,
-                 align_tolerance: float = 5e-4, abort_tolerance: float = 2e-3, max_step: tuple[float, float] = (0.002, 0.03)):
+                 align_tolerance: float = 5e-4, abort_tolerance: float = 2e-3,
+                 max_step: tuple[float, float] = (0.002, 0.03)):
         self.action_scale = action_scale
         self.hover = hover
         self.preload = preload
@@ -90,7 +91,8 @@ class ScriptedScrewdriver:
         tcp = obs["proprio"][:, 0:3].astype(np.float64)
         mouth = tcp + obs["state"][:, 0:3]
         horizontal = np.linalg.norm(mouth[:, :2] - tcp[:, :2], axis=1)
-        self.descending = np.where(self.descending, horizontal < self.abort_tolerance, horizontal < self.align_tolerance)
+        limit = np.where(self.descending, self.abort_tolerance, self.align_tolerance)
+        self.descending = horizontal < limit
         goal = mouth.copy()
         goal[:, 2] += np.where(self.descending, -SOCKET_DEPTH - self.preload, self.hover)
         d_pos = clip_norm(goal - self.cmd_pos, self.max_step[0])

@@ -78,6 +78,12 @@ class ScrewSpec:
     contact_stiffness: float = 1.0e5
     contact_damping: float = 100.0
 
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"ScrewSpec.{f.name} must be a positive finite number, got {value!r}")
+
     @property
     def travel(self) -> float:
         """Axial distance from the start to seated [m]."""
@@ -163,10 +169,10 @@ def screw_substep_kernel(
 ):
     """One substep of the bolt and the tip contacts of every world (see the module docstring).
 
-    ``seated_top[w]`` is the centre of the head's top face when seated; the fixture plate (the nut's
-    top face) lies one head height below it. Accumulates, over the env step, the force on the tool from the bolt
-    (``bolt_force_sum``), from bolt and plate together (``tool_force_sum``) and the largest plate
-    force (``plate_force_max``); writes the bit's ``body_f`` (overwriting it).
+    ``seated_top[w]`` is the centre of the head's top face when seated; the fixture plate (the
+    nut's top face) lies one head height below it. Accumulates, over the env step, the force on the
+    tool from the bolt (``bolt_force_sum``), from bolt and plate together (``tool_force_sum``) and
+    the largest plate force (``plate_force_max``); writes the bit's ``body_f`` (overwriting it).
     """
     w = wp.tid()
     b = bit_body[w]
@@ -189,16 +195,18 @@ def screw_substep_kernel(
     tilt = wp.acos(wp.clamp(-axis[2], -1.0, 1.0))
     mouth = spec.clearance + spec.lead_in
     closing = -tip_vel[2]
+    k = spec.contact_stiffness
+    c = spec.contact_damping
 
     force = wp.vec3(0.0)
     plate = wp.vec3(0.0)
     e = float(0.0)
     if r < mouth and tilt < spec.tilt_clearance + spec.tilt_falloff:
         floor_pen = -rel[2] - spec.socket_depth
-        force += wp.vec3(0.0, 0.0, spring(floor_pen, closing, spec.contact_stiffness, spec.contact_damping))
+        force += wp.vec3(0.0, 0.0, spring(floor_pen, closing, k, c))
         depth = -rel[2]
         if depth > 0.0:
-            force -= outward * spring(r - spec.clearance, wp.dot(tip_vel, outward), spec.contact_stiffness, spec.contact_damping)
+            force -= outward * spring(r - spec.clearance, wp.dot(tip_vel, outward), k, c)
             e = (1.0 - smooth_step(spec.clearance, mouth, r))
             e *= 1.0 - smooth_step(spec.tilt_clearance, spec.tilt_clearance + spec.tilt_falloff, tilt)
             e *= wp.clamp(depth / spec.engage_depth, 0.0, 1.0)
@@ -207,15 +215,16 @@ def screw_substep_kernel(
         side_pen = spec.head_radius - r
         if top_pen > 0.0:
             if top_pen <= side_pen:
-                force += wp.vec3(0.0, 0.0, spring(top_pen, closing, spec.contact_stiffness, spec.contact_damping))
+                force += wp.vec3(0.0, 0.0, spring(top_pen, closing, k, c))
             else:
-                force += outward * spring(side_pen, -wp.dot(tip_vel, outward), spec.contact_stiffness, spec.contact_damping)
+                force += outward * spring(side_pen, -wp.dot(tip_vel, outward), k, c)
     else:
-        plate = wp.vec3(0.0, 0.0, spring(seated_top[w][2] - spec.head_height - tip[2], closing, spec.contact_stiffness, spec.contact_damping))
+        plate = wp.vec3(0.0, 0.0, spring(seated_top[w][2] - spec.head_height - tip[2], closing, k, c))
 
     # Quasi-static bolt: turns with the bit while the socket carries the thread friction.
     spin = -omega[2]
-    friction_torque = spec.running_torque * shape_mu[bit_shape[w]] + spec.thread_mu * 0.58 * spec.thread_d2 * wp.max(force[2], 0.0)
+    thread_load = spec.thread_mu * 0.58 * spec.thread_d2 * wp.max(force[2], 0.0)
+    friction_torque = spec.running_torque * shape_mu[bit_shape[w]] + thread_load
     capacity = e * spec.grip_torque
     blocked = (s >= spec.max_angle and spin > 0.0) or (s <= 0.0 and spin < 0.0)
     speed = float(0.0)

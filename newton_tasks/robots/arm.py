@@ -59,7 +59,9 @@ FLANGE_YAW = -math.pi / 4
 TOOL_LENGTH = 0.075
 """Flange to tool centre point (the bit's tip) along the tool axis [m]."""
 BIT_JOINT_OFFSET = 0.045
-"""Flange to the bit's joint along the tool axis [m]; the bit is the last 30 mm of the tool."""
+"""Flange to the bit's joint along the tool axis [m]."""
+BIT_LENGTH = TOOL_LENGTH - BIT_JOINT_OFFSET
+"""Bit joint to tip [m]: the bit is the last 30 mm of the tool."""
 TOOL_MASS = 0.8
 BIT_MASS = 0.02
 BIT_SPEED_LIMIT = 4.0 * math.pi
@@ -90,7 +92,7 @@ def dh_transform(a: float, d: float, alpha: float) -> wp.transform:
 
 
 def mount_transform(bend: float = 0.0, axis: tuple[float, float, float] = (1.0, 0.0, 0.0)) -> wp.transform:
-    """Link-7-to-tool transform: flange offset and yaw, then a bend of ``bend`` rad about ``axis`` of the flange frame."""
+    """Link-7-to-tool transform: flange offset and yaw, then a bend of ``bend`` rad about ``axis`` (flange frame)."""
     yaw = wp.quat_from_axis_angle(wp.vec3(0.0, 0.0, 1.0), FLANGE_YAW)
     bent = wp.quat_from_axis_angle(wp.normalize(wp.vec3(*axis)), bend)
     return wp.transform(wp.vec3(0.0, 0.0, FLANGE_OFFSET), yaw * bent)
@@ -106,7 +108,8 @@ def joint_transforms() -> list[wp.transform]:
     return [dh_transform(*row) for row in PANDA_DH]
 
 
-def add_link_visual(builder: newton.ModelBuilder, link: int, end: wp.vec3, cfg: newton.ModelBuilder.ShapeConfig) -> None:
+def add_link_visual(builder: newton.ModelBuilder, link: int, end: wp.vec3,
+                    cfg: newton.ModelBuilder.ShapeConfig) -> None:
     """A capsule from the link's joint to ``end`` (the next joint, in the link frame), or a sphere if they coincide."""
     length = float(wp.length(end))
     if length < 1.0e-3:
@@ -148,17 +151,17 @@ def add_arm(builder: newton.ModelBuilder, q_init: np.ndarray | None = None) -> A
         xform=tool_pose, com=wp.vec3(0.0, 0.0, half), mass=TOOL_MASS,
         inertia=wp.mat33(np.diag([2.0e-3, 2.0e-3, 4.0e-4])), label="screwdriver",
     )
-    builder.add_shape_cylinder(tool, radius=0.025, half_height=half, xform=wp.transform((0.0, 0.0, half), wp.quat_identity()), cfg=visual)
+    builder.add_shape_cylinder(tool, radius=0.025, half_height=half, cfg=visual,
+                               xform=wp.transform((0.0, 0.0, half), wp.quat_identity()))
     mount = builder.add_joint_fixed(link7, tool, parent_xform=mount_transform(0.0), label="tool_mount")
     bit_x = wp.transform(wp.vec3(0.0, 0.0, BIT_JOINT_OFFSET), wp.quat_identity())
-    bit_len = TOOL_LENGTH - BIT_JOINT_OFFSET
     bit = builder.add_link(
-        xform=wp.transform_multiply(tool_pose, bit_x), com=wp.vec3(0.0, 0.0, 0.5 * bit_len), mass=BIT_MASS,
+        xform=wp.transform_multiply(tool_pose, bit_x), com=wp.vec3(0.0, 0.0, 0.5 * BIT_LENGTH), mass=BIT_MASS,
         inertia=wp.mat33(np.diag([2.0e-6, 2.0e-6, 1.0e-7])), label="screwdriver_bit",
     )
     bit_shape = builder.add_shape_cylinder(
-        bit, radius=0.5 * BIT_ACROSS_FLATS, half_height=0.5 * bit_len,
-        xform=wp.transform((0.0, 0.0, 0.5 * bit_len), wp.quat_identity()), cfg=visual,
+        bit, radius=0.5 * BIT_ACROSS_FLATS, half_height=0.5 * BIT_LENGTH,
+        xform=wp.transform((0.0, 0.0, 0.5 * BIT_LENGTH), wp.quat_identity()), cfg=visual,
     )
     bit_joint = builder.add_joint_revolute(
         tool, bit, parent_xform=bit_x, axis=newton.Axis.Z, target_ke=0.0, target_kd=BIT_KD,

@@ -230,17 +230,19 @@ def _reset_kernel(
     tool_force_sum[w] = wp.vec3(0.0)
 
 
-def add_fixture_visuals(builder: newton.ModelBuilder, nut_position: tuple[float, float, float], spec: ScrewSpec) -> None:
-    """Static, visual-only fixture plate, nut and bolt head (drawn at the start height) for rendering.
+def add_fixture_visuals(builder: newton.ModelBuilder, nut_position: tuple[float, float, float],
+                        spec: ScrewSpec) -> None:
+    """Static, visual-only fixture plate (its top face is the nut's) and bolt head (at its start height).
 
-    The physics of all three lives in ``screw_thread``; these shapes never collide.
+    Their physics lives in ``screw_thread``; these shapes only show up in renders and never collide.
     """
     cfg = newton.ModelBuilder.ShapeConfig(density=0.0, has_shape_collision=False, has_particle_collision=False)
     x, y, z = nut_position
-    builder.add_shape_box(-1, hx=0.08, hy=0.08, hz=0.01, xform=wp.transform((x, y, z - 0.01), wp.quat_identity()), cfg=cfg)
+    plate = wp.transform((x, y, z - 0.01), wp.quat_identity())
+    builder.add_shape_box(-1, hx=0.08, hy=0.08, hz=0.01, xform=plate, cfg=cfg)
     head = 0.5 * spec.head_height
-    start = z + spec.travel + head
-    builder.add_shape_cylinder(-1, radius=spec.head_radius, half_height=head, xform=wp.transform((x, y, start), wp.quat_identity()), cfg=cfg)
+    start = wp.transform((x, y, z + spec.travel + head), wp.quat_identity())
+    builder.add_shape_cylinder(-1, radius=spec.head_radius, half_height=head, xform=start, cfg=cfg)
 
 
 class Screwdriving(Task):
@@ -294,7 +296,8 @@ class Screwdriving(Task):
         shape_start = model.shape_world_start.numpy()[:W]
         self.bit_body = wp.array((body_start + h.bit).astype(np.int32), dtype=wp.int32, device=dev)
         self.bit_shape = wp.array((shape_start + h.bit_shape).astype(np.int32), dtype=wp.int32, device=dev)
-        self.bit_dof = wp.array(np.arange(W, dtype=np.int32) * self.dof_stride + arm.ARM_DOF, dtype=wp.int32, device=dev)
+        bit_dofs = np.arange(W, dtype=np.int32) * self.dof_stride + arm.ARM_DOF
+        self.bit_dof = wp.array(bit_dofs, dtype=wp.int32, device=dev)
         self.mount_joints = model.joint_world_start.numpy()[:W] + h.mount_joint
         self.kinematics = arm.NominalKinematics(dev)
         self.q_init = wp.array(np.radians(arm.Q_INIT_DEG), dtype=float, device=dev)
@@ -335,7 +338,7 @@ class Screwdriving(Task):
     def pre_substep(self, state: newton.State) -> None:
         super().pre_substep(state)
         wp.launch(screw_substep_kernel, dim=self.num_worlds, device=self.sim.device, inputs=[
-            state.body_q, state.body_qd, self.sim.model.body_com, self.bit_body, arm.TOOL_LENGTH - arm.BIT_JOINT_OFFSET,
+            state.body_q, state.body_qd, self.sim.model.body_com, self.bit_body, arm.BIT_LENGTH,
             self.seated_top, self.bit_shape, self.sim.model.shape_material_mu, self.screw_params, self.config.solver_dt,
         ], outputs=[self.bolt_angle, self.engagement, self.bolt_force_sum, self.tool_force_sum, self.plate_force_max,
                     state.body_f])
@@ -344,7 +347,7 @@ class Screwdriving(Task):
         c, s, spec = self.config, self.sim.state, self.config.screw
         wp.launch(_evaluate_kernel, dim=self.num_worlds, device=self.sim.device, inputs=[
             s.joint_q, s.joint_qd, self.sim.control.joint_target_q, self.coord_stride, self.dof_stride,
-            self.effort_limit, arm.DRIVE_KP, arm.DRIVE_KD, s.body_q, self.bit_body, arm.TOOL_LENGTH - arm.BIT_JOINT_OFFSET,
+            self.effort_limit, arm.DRIVE_KP, arm.DRIVE_KD, s.body_q, self.bit_body, arm.BIT_LENGTH,
             self.seated_top, self.bolt_angle, spec.pitch, spec.max_angle, spec.socket_depth,
             self.actions, self.last_actions, self.bolt_force_sum, self.plate_force_max, self.force_scale,
             c.control_dt, self.reward_normaliser, self.prev_qd, self.prev_angle, self.bolt_rate,

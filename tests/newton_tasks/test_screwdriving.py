@@ -14,6 +14,7 @@ from gymnasium.utils.env_checker import check_env
 
 from newton_tasks import make_vec_env
 from newton_tasks.robots import arm
+from newton_tasks.screw_thread import ScrewSpec
 
 TASK = "Screwdriving-v0"
 PITCH = 1.25e-3
@@ -43,7 +44,7 @@ def tip_pose(env) -> tuple[np.ndarray, np.ndarray]:
     tips, axes = [], []
     for x in body_q:
         pose = wp.transform(wp.vec3(*x[:3]), wp.quat(*x[3:]))
-        tips.append(wp.transform_point(pose, wp.vec3(0.0, 0.0, arm.TOOL_LENGTH - arm.BIT_JOINT_OFFSET)))
+        tips.append(wp.transform_point(pose, wp.vec3(0.0, 0.0, arm.BIT_LENGTH)))
         axes.append(wp.transform_vector(pose, wp.vec3(0.0, 0.0, 1.0)))
     return np.array(tips), np.array(axes)
 
@@ -158,6 +159,21 @@ def test_lateral_offset_beyond_clearance_does_not_turn(random_env):
     np.testing.assert_array_equal(engagement[2:], 0.0)
 
 
+def test_tilt_beyond_clearance_does_not_turn(random_env):
+    """The controller holds the tool 0, 2, 6 and 10 deg off the bolt axis (tilt clearance 3 deg, entry up to 5 deg)."""
+    tilts = np.radians([0.0, 2.0, 6.0, 10.0])
+    controller = scripted.ScriptedScrewdriver()
+    tilt_about_x = scripted.rotvec_to_matrix(np.stack([tilts, 0 * tilts, 0 * tilts], axis=1))
+    controller.target_rot = tilt_about_x @ controller.target_rot
+    obs = random_env.reset()
+    controller.reset(obs)
+    obs, progress, _ = drive(random_env, controller, obs, 300)
+    _, axes = tip_pose(random_env)
+    np.testing.assert_allclose(np.degrees(np.arccos(-axes[:, 2])), np.degrees(tilts), atol=0.3)
+    assert progress[0] >= 0.9 and progress[1] >= 0.9
+    np.testing.assert_array_equal(progress[2:], 0.0)
+
+
 def test_scripted_controller_seats_the_bolt_on_the_nominal_arm(random_env):
     progress = scripted.run(random_env, steps=300)
     assert np.all(progress >= 0.9), progress
@@ -218,10 +234,17 @@ def test_ik_tracks_a_relative_pose_command_within_1mm(twin_env):
     for _ in range(100):
         obs, _, _, _ = twin_env.step(np.zeros((2, 7), np.float32) + [0, 0, 0, 0, 0, 0, 1])
     goal_pos = start[0:3] + 0.1 * action[0, 0:3]
-    goal_rot = scripted.rotvec_to_matrix(0.1 * action[:1, 3:6].astype(np.float64))[0] @ scripted.rot6d_to_matrix(start[None, 3:9])[0]
+    start_rot = scripted.rot6d_to_matrix(start[None, 3:9])[0]
+    goal_rot = scripted.rotvec_to_matrix(0.1 * action[:1, 3:6].astype(np.float64))[0] @ start_rot
     reached_rot = scripted.rot6d_to_matrix(obs["proprio"][:1, 3:9].astype(np.float64))[0]
     assert np.linalg.norm(obs["proprio"][0, 0:3] - goal_pos) < 1e-3
     assert np.linalg.norm(scripted.matrix_to_rotvec((reached_rot @ goal_rot.T)[None])[0]) < math.radians(0.5)
+
+
+@pytest.mark.parametrize("change", [{"pitch": 0.0}, {"turns": -1.0}, {"lead_in": float("nan")}])
+def test_screw_spec_rejects_bad_values(change):
+    with pytest.raises(ValueError, match=next(iter(change))):
+        ScrewSpec(**change)
 
 
 def test_vec_env_contract(check_vec_env_contract):
