@@ -226,6 +226,14 @@ def test_tool_misalignment_leaves_the_nominal_observations_unchanged(twin_env):
         obs, _, _, _ = twin_env.step(np.tile([[0.1, 0.0, 0.05, 0.0, 0.0, 0.1, 1.0]], (2, 1)).astype(np.float32))
 
 
+def test_removing_the_degradation_restores_the_straight_tool(twin_env):
+    twin_env.set_degradation(None)
+    obs = twin_env.reset()
+    tips, _ = tip_pose(twin_env)
+    np.testing.assert_allclose(tips, obs["proprio"][:, 0:3], atol=1e-6)
+    twin_env.set_degradation("tool_misalignment", worlds=[1])
+
+
 def test_ik_tracks_a_relative_pose_command_within_1mm(twin_env):
     obs = twin_env.reset()
     start = obs["proprio"][0].astype(np.float64)
