@@ -249,7 +249,8 @@ class NewtonVecEnv(VecEnv):
         the new episode in worlds that ended, whose last observation is in
         ``info["terminal_observation"]`` (full ``(W, ...)`` tensors, valid in those rows).
         ``info["progress"]`` is the (W,) task progress and ``info["episode"]`` holds (W,) tensors
-        ``r``, ``l``, ``progress`` valid in the rows that ended.
+        ``r``, ``l``, ``progress`` valid in the rows that ended. All returned tensors are copies.
+        The NaN/inf check of ``actions`` is one reduction (on GPU, the step's only host sync).
         """
         if not isinstance(actions, torch.Tensor):
             raise TypeError(f"step_torch expects a torch.Tensor, got {type(actions).__name__}")
