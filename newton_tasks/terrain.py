@@ -91,8 +91,8 @@ class Course:
         """Bilinearly interpolated ground height at world (x, y)."""
         cfg = self.config
         n = self.heights.shape[0]
-        u = np.clip((np.asarray(x) + cfg.size / 2) / cfg.resolution, 0.0, n - 1.000001)
-        v = np.clip((np.asarray(y) + cfg.size / 2) / cfg.resolution, 0.0, n - 1.000001)
+        u = np.clip((np.asarray(x, np.float64) + cfg.size / 2) / cfg.resolution, 0.0, n - 1.000001)
+        v = np.clip((np.asarray(y, np.float64) + cfg.size / 2) / cfg.resolution, 0.0, n - 1.000001)
         c, r = np.floor(u).astype(int), np.floor(v).astype(int)
         fu, fv = u - c, v - r
         h = self.heights

@@ -35,8 +35,10 @@ ROOT_DOFS = wp.constant(6)
 TERRAINS = ("course", "flat", "incline")
 
 LOCK_STIFFNESS = 2.0e4
-"""Drive stiffness [N m / rad] that holds a seized joint (well inside 1 mrad under wheel loads)."""
-LOCK_DAMPING = 2.0e3
+"""Drive stiffness [N m / rad] that holds a seized joint inside 1 mrad under the ~10 N m loads of
+random driving (measured peaks near 100 N m, hence the effort limit)."""
+LOCK_DAMPING = 500.0
+"""Drive damping [N m s / rad] of a seized joint; 2000 made MuJoCo-Warp diverge at 100 Hz."""
 LOCK_EFFORT = 1.0e4
 
 
