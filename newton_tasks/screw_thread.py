@@ -14,9 +14,10 @@ engagement can carry the thread's friction torque, and stands still otherwise.
 Bit tip and socket (penalty contacts on the tool's real pose). The bit's tip is a point at the
 TCP of the *physical* model (read from the bit body's pose in the Newton state, so a bent tool is
 seen here and nowhere else), with the bit's axis as its direction. Against the bolt it meets:
-  * the hex socket (5.2 mm across flats, 3.95 mm deep) when it lies within the socket's mouth
-    (the 0.1 mm bit clearance plus a 0.4 mm lead-in chamfer) and is tilted less than the entry
-    tilt: the socket floor pushes it back axially and the walls centre it laterally;
+  * the hex socket (5.2 mm across flats, 3.95 mm deep) when it enters within the socket's mouth
+    (the 0.1 mm bit clearance plus a 0.4 mm lead-in chamfer) tilted less than the entry tilt: the
+    socket floor pushes it back axially and the walls centre it laterally; once inside it stays
+    inside (``in_socket``) until it rises out, so the walls hold it however hard it is pushed;
   * otherwise the head's top face (13 mm head), or its side when that is the shallower penetration;
   * outside the head, the fixture plate that holds the nut (the "robot contact" of the rewards).
 Forces are frictionless springs with damping on the tip's velocity, applied to the bit body in
@@ -161,6 +162,7 @@ def screw_substep_kernel(
     spec: ScrewParams,
     dt: float,
     bolt_angle: wp.array[float],
+    in_socket: wp.array[wp.int32],
     engagement: wp.array[float],
     bolt_force_sum: wp.array[wp.vec3],
     tool_force_sum: wp.array[wp.vec3],
@@ -169,6 +171,7 @@ def screw_substep_kernel(
 ):
     """One substep of the bolt and the tip contacts of every world (see the module docstring).
 
+    ``in_socket[w]`` (1 while the tip is inside the socket) is state carried between substeps.
     ``seated_top[w]`` is the centre of the head's top face when seated; the fixture plate (the
     nut's top face) lies one head height below it. Accumulates, over the env step, the force on the
     tool from the bolt (``bolt_force_sum``), from bolt and plate together (``tool_force_sum``) and
@@ -201,17 +204,18 @@ def screw_substep_kernel(
     force = wp.vec3(0.0)
     plate = wp.vec3(0.0)
     e = float(0.0)
-    if r < mouth and tilt < spec.tilt_clearance + spec.tilt_falloff:
-        floor_pen = -rel[2] - spec.socket_depth
-        force += wp.vec3(0.0, 0.0, spring(floor_pen, closing, k, c))
-        depth = -rel[2]
-        if depth > 0.0:
-            force -= outward * spring(r - spec.clearance, wp.dot(tip_vel, outward), k, c)
-            e = (1.0 - smooth_step(spec.clearance, mouth, r))
-            e *= 1.0 - smooth_step(spec.tilt_clearance, spec.tilt_clearance + spec.tilt_falloff, tilt)
-            e *= wp.clamp(depth / spec.engage_depth, 0.0, 1.0)
+    depth = -rel[2]
+    entering = r < mouth and tilt < spec.tilt_clearance + spec.tilt_falloff
+    inside = (in_socket[w] != 0 or entering) and depth > 0.0
+    in_socket[w] = wp.where(inside, 1, 0)
+    if inside:
+        force += wp.vec3(0.0, 0.0, spring(depth - spec.socket_depth, closing, k, c))
+        force -= outward * spring(r - spec.clearance, wp.dot(tip_vel, outward), k, c)
+        e = 1.0 - smooth_step(spec.clearance, mouth, r)
+        e *= 1.0 - smooth_step(spec.tilt_clearance, spec.tilt_clearance + spec.tilt_falloff, tilt)
+        e *= wp.clamp(depth / spec.engage_depth, 0.0, 1.0)
     elif r < spec.head_radius:
-        top_pen = -rel[2]
+        top_pen = depth
         side_pen = spec.head_radius - r
         if top_pen > 0.0:
             if top_pen <= side_pen:

@@ -206,7 +206,8 @@ def _reset_kernel(
     q_lower: wp.array[float], q_upper: wp.array[float],
     coord_stride: int, dof_stride: int, joint_x: wp.array[wp.transform], tcp_x: wp.transform,
     joint_q: wp.array[float], joint_qd: wp.array[float], target_q: wp.array[float], target_qd: wp.array[float],
-    command: wp.array[wp.transform], bolt_angle: wp.array[float], prev_angle: wp.array[float],
+    command: wp.array[wp.transform], bolt_angle: wp.array[float], in_socket: wp.array[wp.int32],
+    prev_angle: wp.array[float],
     bolt_rate: wp.array[float], prev_qd: wp.array2d[float], tool_force_sum: wp.array[wp.vec3],
 ):
     w = wp.tid()
@@ -225,6 +226,7 @@ def _reset_kernel(
     rng[w] = s
     command[w] = arm.panda_tcp(joint_q, w * coord_stride, joint_x, tcp_x)
     bolt_angle[w] = 0.0
+    in_socket[w] = 0
     prev_angle[w] = 0.0
     bolt_rate[w] = 0.0
     tool_force_sum[w] = wp.vec3(0.0)
@@ -315,6 +317,7 @@ class Screwdriving(Task):
         """Screwing angle [rad], 0 at the start, ``screw.max_angle`` when seated."""
         self.prev_angle = wp.zeros(W, dtype=float, device=dev)
         self.bolt_rate = wp.zeros(W, dtype=float, device=dev)
+        self.in_socket = wp.zeros(W, dtype=wp.int32, device=dev)
         self.engagement = wp.zeros(W, dtype=float, device=dev)
         """Socket engagement in [0, 1] at the last physics step."""
         self.prev_qd = wp.zeros((W, arm.ARM_DOF), dtype=float, device=dev)
@@ -340,7 +343,7 @@ class Screwdriving(Task):
         wp.launch(screw_substep_kernel, dim=self.num_worlds, device=self.sim.device, inputs=[
             state.body_q, state.body_qd, self.sim.model.body_com, self.bit_body, arm.BIT_LENGTH,
             self.seated_top, self.bit_shape, self.sim.model.shape_material_mu, self.screw_params, self.config.solver_dt,
-        ], outputs=[self.bolt_angle, self.engagement, self.bolt_force_sum, self.tool_force_sum, self.plate_force_max,
+        ], outputs=[self.bolt_angle, self.in_socket, self.engagement, self.bolt_force_sum, self.tool_force_sum, self.plate_force_max,
                     state.body_f])
 
     def evaluate(self) -> None:
@@ -367,7 +370,7 @@ class Screwdriving(Task):
             mask, self.rng, self.q_init, math.radians(self.config.reset_noise_deg), k.q_lower, k.q_upper,
             self.coord_stride, self.dof_stride, k.joint_x, k.tcp_x,
         ], outputs=[s.joint_q, s.joint_qd, ctrl.joint_target_q, ctrl.joint_target_qd, self.command,
-                    self.bolt_angle, self.prev_angle, self.bolt_rate, self.prev_qd, self.tool_force_sum])
+                    self.bolt_angle, self.in_socket, self.prev_angle, self.bolt_rate, self.prev_qd, self.tool_force_sum])
         newton.eval_fk(self.sim.model, s.joint_q, s.joint_qd, s, mask=mask)
 
     def apply_degradation(self, degradation: Degradation | None, worlds: np.ndarray) -> None:
