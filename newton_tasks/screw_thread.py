@@ -7,9 +7,9 @@ on CPU and GPU: one Warp kernel per physics substep, over all worlds.
 Bolt (one helical degree of freedom). The bolt stays upright on the nut's axis; its state is the
 screwing angle ``s`` (tightening positive, i.e. clockwise seen from above for the right-handed
 thread), with axial travel ``pitch * s / (2 pi)`` downward. ``s`` runs from 0 (three pitches above
-seated) to ``2 pi * turns`` (seated), where a hard stop holds it. The bolt's 1e-6 kg m^2 of inertia
-is negligible next to its thread friction, so it is quasi-static: it turns with the bit while the
-engagement can carry the thread's friction torque, and stands still otherwise.
+seated) to ``2 pi * turns`` (seated), where a hard stop holds it. The 0.1 kg bolt's ~1e-6 kg m^2
+of inertia is negligible next to its thread friction, so it is quasi-static: it turns with the bit
+while the engagement can carry the thread's friction torque, and stands still otherwise.
 
 Bit tip and socket (penalty contacts on the tool's real pose). The bit's tip is a point at the
 TCP of the *physical* model (read from the bit body's pose in the Newton state, so a bent tool is
@@ -20,7 +20,7 @@ seen here and nowhere else), with the bit's axis as its direction. Against the b
     inside (``in_socket``) until it rises out, so the walls hold it however hard it is pushed;
   * otherwise the head's top face (13 mm head), or its side when that is the shallower penetration;
   * outside the head, the fixture plate that holds the nut (the "robot contact" of the rewards).
-Forces are frictionless springs with damping on the tip's velocity, applied to the bit body in
+Forces are springs (1e5 N/m) with damping on the tip's velocity, applied to the bit body in
 ``body_f`` (force at the tip, as a wrench about the bit's centre of mass).
 
 Torque transfer. The engagement ``e`` in [0, 1] is the product of a lateral factor (1 within the
@@ -35,8 +35,9 @@ capacity instead. Both reactions use ``tanh(omega / slip_speed)`` as a smooth si
 
 Limits of the model: no hex phase (the bit is assumed to find the flats while it spins, as a real
 screwdriver does within a fraction of a turn); the tip is a point, so the bit's own radius does not
-collide with the socket wall or the head's edge; bending and elastic wind-up of the bit are not
-simulated; the bolt cannot wobble, so its tilt is always zero; backing out past the start is a stop.
+collide with the socket wall or the head's edge, and nothing else of the arm or tool collides;
+contacts are frictionless; bending and elastic wind-up of the bit are not simulated; the bolt
+cannot wobble, so its tilt is always zero; backing out past the start is a stop.
 """
 
 from __future__ import annotations
