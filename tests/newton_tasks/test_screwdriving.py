@@ -226,6 +226,11 @@ def test_tool_misalignment_leaves_the_nominal_observations_unchanged(twin_env):
         obs, _, _, _ = twin_env.step(np.tile([[0.1, 0.0, 0.05, 0.0, 0.0, 0.1, 1.0]], (2, 1)).astype(np.float32))
 
 
+def test_unknown_degradation_names_the_available_one(twin_env):
+    with pytest.raises(ValueError, match="tool_misalignment"):
+        twin_env.set_degradation("bent_tool")
+
+
 def test_removing_the_degradation_restores_the_straight_tool(twin_env):
     twin_env.set_degradation(None)
     obs = twin_env.reset()
