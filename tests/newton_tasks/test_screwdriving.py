@@ -260,6 +260,27 @@ def test_screw_spec_rejects_bad_values(change):
         ScrewSpec(**change)
 
 
+def test_graph_replay_matches_eager_steps():
+    """Every per-step launch (IK, bit, bolt substeps, rewards) is inside the captured graph."""
+    runs = []
+    for capture in (True, False):
+        # the nut right under the initial TCP, so that the bolt turns within a few eager steps
+        env = make_vec_env(TASK, num_envs=2, device="cpu", seed=5, capture_graph=capture, reset_noise_deg=0.0,
+                           nut_position=(0.5545, 0.0, 0.535))
+        controller = scripted.ScriptedScrewdriver()
+        obs = env.reset()
+        controller.reset(obs)
+        obs, progress, reward = drive(env, controller, obs, 60)
+        runs.append((obs, progress, reward))
+        env.close()
+    (obs_g, progress_g, reward_g), (obs_e, progress_e, reward_e) = runs
+    assert progress_g.max() > 0.1
+    for key in obs_g:
+        np.testing.assert_allclose(obs_g[key], obs_e[key], atol=1e-4)
+    np.testing.assert_allclose(progress_g, progress_e, atol=1e-4)
+    np.testing.assert_allclose(reward_g, reward_e, atol=1e-7)
+
+
 def test_vec_env_contract(check_vec_env_contract):
     env = make_vec_env(TASK, num_envs=3, device="cpu", seed=0, episode_steps=5)
     check_vec_env_contract(env)
