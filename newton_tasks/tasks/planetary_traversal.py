@@ -59,7 +59,7 @@ class PlanetaryTraversalConfig(TaskConfig):
     physics_dt: float = 0.02
     decimation: int = 2
     episode_steps: int = 3000
-    substeps: int = 2
+    substeps: int = 1
     target_speed: float = 0.15
     target_distance: float = 1.0
     spawn_jitter: float = 0.1

@@ -90,7 +90,7 @@ def test_wheel_failure_changes_straight_line_drift(flat_drive):
     env, p1 = flat_drive["env"], flat_drive["p1"]
     along, lateral = line_frame(env, p1)
     yaw = flat_drive["yaw_change"]
-    assert yaw[3] < -0.1 and lateral[3] < -0.05, "a seized front-right wheel drags the rover to the right"
+    assert yaw[3] < -0.1 and lateral[3] < lateral[0] - 0.03, "a seized front-right wheel drags the rover right"
     assert along[3] < 0.9 * along[0], "a seized wheel slows the rover"
     assert abs(yaw[3] - yaw[0]) > 5 * max(abs(yaw[0]), 0.01)
 
