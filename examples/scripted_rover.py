@@ -50,7 +50,8 @@ class ScriptedRover:
         lateral = 2.0 * state[:, 0]  # left of the line positive
         # robot -> target rotation: its first column is the line direction in the body frame
         heading_error = np.arctan2(state[:, 2], state[:, 1])  # positive: the line points to the left
-        steer = np.clip(self.heading_gain * heading_error - self.lateral_gain * lateral, -self.max_steer, self.max_steer)
+        steer = self.heading_gain * heading_error - self.lateral_gain * lateral
+        steer = np.clip(steer, -self.max_steer, self.max_steer)
         steer_q = proprio[:, 6 + STEER.start:6 + STEER.stop]
         actions = np.zeros((len(state), 12), dtype=np.float32)
         actions[:, 0:4] = self.drive

@@ -67,7 +67,8 @@ class TerrainConfig:
         if unknown or not self.features:
             raise ValueError(f"TerrainConfig.features must be a non-empty subset of {FEATURES}, got {self.features}")
         tiles = self.size / self.tile
-        if abs(tiles - round(tiles)) > 1e-6 or abs(self.tile / self.resolution - round(self.tile / self.resolution)) > 1e-6:
+        cells = self.tile / self.resolution
+        if abs(tiles - round(tiles)) > 1e-6 or abs(cells - round(cells)) > 1e-6:
             raise ValueError("TerrainConfig: size must be a multiple of tile, and tile a multiple of resolution")
         if not 0.0 < self.spawn_extent < self.size / 2:
             raise ValueError(f"TerrainConfig.spawn_extent must lie in (0, size / 2), got {self.spawn_extent}")
@@ -97,7 +98,8 @@ class Course:
         fu, fv = u - c, v - r
         h = self.heights
         return (
-            h[r, c] * (1 - fu) * (1 - fv) + h[r, c + 1] * fu * (1 - fv) + h[r + 1, c] * (1 - fu) * fv + h[r + 1, c + 1] * fu * fv
+            h[r, c] * (1 - fu) * (1 - fv) + h[r, c + 1] * fu * (1 - fv)
+            + h[r + 1, c] * (1 - fu) * fv + h[r + 1, c + 1] * fu * fv
         )
 
 
@@ -262,4 +264,5 @@ def add_course(builder: newton.ModelBuilder, course: Course) -> int:
         data=course.heights, nrow=n, ncol=n, hx=cfg.size / 2, hy=cfg.size / 2, min_z=low, max_z=high
     )
     shape_cfg = newton.ModelBuilder.ShapeConfig(mu=cfg.friction)
-    return builder.add_shape_heightfield(xform=wp.transform_identity(), heightfield=field, cfg=shape_cfg, color=MARS_RED)
+    return builder.add_shape_heightfield(xform=wp.transform_identity(), heightfield=field, cfg=shape_cfg,
+                                         color=MARS_RED)

@@ -128,7 +128,8 @@ def add_rover(
     joints = [builder.add_joint_free(chassis, label="root")]
     index: dict[str, int] = {}
 
-    def revolute(parent: int, child: int, name: str, axis: tuple[float, float, float], offset, drive: DriveSpec) -> None:
+    def revolute(parent: int, child: int, name: str, axis: tuple[float, float, float],
+                 offset: tuple[float, float, float], drive: DriveSpec) -> None:
         limited = drive.limit is not None
         joints.append(
             builder.add_joint_revolute(

@@ -152,7 +152,8 @@ def random_rollout():
         if step % 10 == 0:
             p, _ = root_pose(env)
             stats["finite"] &= bool(np.isfinite(p).all() and all(np.isfinite(v).all() for v in obs.values()))
-            stats["min_clearance"] = min(stats["min_clearance"], float((p[:, 2] - course.height_at(p[:, 0], p[:, 1])).min()))
+            clearance = p[:, 2] - course.height_at(p[:, 0], p[:, 1])
+            stats["min_clearance"] = min(stats["min_clearance"], float(clearance.min()))
             stats["max_extent"] = max(stats["max_extent"], float(np.abs(p[:, :2]).max()))
     stats.update(failed=failed, lock_error=lock_error, q_range=q_max - q_min)
     yield stats
