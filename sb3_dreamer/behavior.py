@@ -14,6 +14,8 @@ from sb3_dreamer.distributions import (
     normal_entropy,
     normal_log_prob,
     sample_onehot,
+    twohot_loss,
+    twohot_mean,
     unimix_logits,
 )
 from sb3_dreamer.nn import MLP, Linear
@@ -136,20 +138,21 @@ class Behavior(nn.Module):
         self.retnorm = ReturnNormalizer(config.retnorm_rate, config.retnorm_limit, config.retnorm_low,
                                         config.retnorm_high)
 
+    @torch.no_grad()
     def imagine(self, rssm: RSSM, start: Latent, horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """Roll the prior forward ``horizon`` steps under the actor from detached ``start`` states.
+        """Roll the prior forward ``horizon`` steps under the actor from ``start`` states.
 
-        Returns features (N, H+1, F) and the actions taken at each of them (N, H+1, A).
+        No gradient flows through imagination (the recipe's ``ac_grads=False``), so the rollout
+        runs without autograd. Returns features (N, H+1, F) and the action taken at each (N, H+1, A).
         """
         state = start.detach()
         feats, actions = [state.features()], []
         for _ in range(horizon):
-            action = self.actor.sample(feats[-1].detach())
-            actions.append(action)
-            state = rssm.imagine_step(state, action).detach()
+            actions.append(self.actor.sample(feats[-1]))
+            state = rssm.imagine_step(state, actions[-1])
             feats.append(state.features())
-        actions.append(self.actor.sample(feats[-1].detach()))
-        return torch.stack(feats, 1).detach(), torch.stack(actions, 1).detach()
+        actions.append(self.actor.sample(feats[-1]))
+        return torch.stack(feats, 1), torch.stack(actions, 1)
 
     def imagination_loss(
         self, feats: torch.Tensor, actions: torch.Tensor, reward_head: TwoHotHead, continue_head: ContinueHead
@@ -163,18 +166,16 @@ class Behavior(nn.Module):
         with torch.no_grad():
             reward = reward_head.mean(feats)
             cont = continue_head.prob(feats)
-            slow_value = self.slow_critic.mean(feats)
-        value = self.critic.mean(feats).detach()
+            slow_value = self.slow_critic.mean(feats[:, :-1])
+        critic_logits = self.critic.logits(feats)
+        value = twohot_mean(critic_logits.detach(), self.critic.bins)
         weight = torch.cumprod(cont, 1)
         ret = lambda_return(reward, cont, value, cfg.lam, 1.0)
         self.retnorm.update(ret)
         adv = (ret - value[:, :-1]) / self.retnorm.scale()
         logp, entropy = self.actor.log_prob_entropy(feats[:, :-1], actions[:, :-1])
         actor_loss = weight[:, :-1] * -(logp * adv + cfg.actent * entropy)
-        critic_logits_feats = feats[:, :-1]
-        critic_loss = weight[:, :-1] * (
-            self.critic.loss(critic_logits_feats, ret) + cfg.slowreg * self.critic.loss(critic_logits_feats, slow_value[:, :-1])
-        )
+        critic_loss = weight[:, :-1] * self._critic_loss(critic_logits[:, :-1], ret, slow_value)
         metrics = {
             "imag_return": ret.mean(),
             "imag_reward": reward.mean(),
@@ -205,7 +206,12 @@ class Behavior(nn.Module):
         with torch.no_grad():
             slow_value = self.slow_critic.mean(feats[:, :-1])
         weight = 1.0 - is_last[:, :-1].float()
-        return weight * (self.critic.loss(feats[:, :-1], ret.detach()) + cfg.slowreg * self.critic.loss(feats[:, :-1], slow_value))
+        return weight * self._critic_loss(self.critic.logits(feats[:, :-1]), ret.detach(), slow_value)
+
+    def _critic_loss(self, logits: torch.Tensor, target: torch.Tensor, slow_value: torch.Tensor) -> torch.Tensor:
+        """Two-hot NLL of the return target plus the slow-critic regulariser, from one set of logits."""
+        bins = self.critic.bins
+        return twohot_loss(logits, target.detach(), bins) + self.config.slowreg * twohot_loss(logits, slow_value, bins)
 
     @torch.no_grad()
     def update_slow_critic(self) -> None:
