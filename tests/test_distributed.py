@@ -97,6 +97,19 @@ def first_update(model: DreamerV3, rank: int, world: int) -> dict:
     }
 
 
+def sampling_agreement(model: DreamerV3, rank: int) -> list[bool]:
+    """``can_sample`` of a fresh shard as rank 0 holds a full sequence one step before rank 1."""
+    replay = model._make_replay(1)
+    record = {"observation": torch.zeros(1, 2), "action": torch.zeros(1, 1), "reward": torch.zeros(1),
+              **{flag: torch.zeros(1, dtype=torch.bool) for flag in ("is_first", "is_last", "is_terminal")}}
+    answers = []
+    for step in range(LENGTH + 1):
+        if rank == 0 or step > 0:
+            replay.add(record)
+        answers.append(replay.can_sample(LENGTH))
+    return answers
+
+
 def _rank_main(rank: int, port: int, out_dir: str) -> None:
     os.environ.update(RANK=str(rank), WORLD_SIZE=str(WORLD), LOCAL_RANK=str(rank),
                       MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
@@ -107,8 +120,9 @@ def _rank_main(rank: int, port: int, out_dir: str) -> None:
         model = make_data_parallel(DreamerV3("MlpPolicy", PointReach(), seed=10 * rank, **TEST_KWARGS))
         result = {"nvls": os.environ.get("NCCL_NVLS_ENABLE"), "context": context,
                   "first": first_update(model, rank, WORLD)}
+        result["sampling_agreed"] = sampling_agreement(model, rank)
         # (a) a short learn through the data-parallel loop.
-        trained = DataParallelDreamerV3("MlpPolicy", PointReach(), seed=0, **TEST_KWARGS)
+        trained = DataParallelDreamerV3("MlpPolicy", PointReach(), seed=0, verbose=1, **TEST_KWARGS)
         result["replay_is_shard"] = isinstance(trained.replay_buffer, ShardedReplay)
         result["learn_initial"] = {k: v.clone() for k, v in trained.policy.state_dict().items()}
         trained.learn(LEARN_STEPS)
@@ -121,6 +135,8 @@ def _rank_main(rank: int, port: int, out_dir: str) -> None:
             episodes=trained._episode_num,
             ep_info=len(trained.ep_info_buffer),
             replay_steps=len(trained.replay_buffer),
+            first_obs=trained.replay_buffer.data["observation"][:, :LENGTH].clone(),
+            log_formats=len(trained.logger.output_formats),
         )
         trained.save(os.path.join(out_dir, f"model_rank{rank}.zip"))
         torch.save(result, os.path.join(out_dir, f"rank{rank}.pt"))
@@ -197,6 +213,19 @@ def test_ranks_stay_identical_while_learning(ranks):
     for key in first:
         assert torch.equal(first[key], second[key]), key
     assert results[0]["n_updates"] == results[1]["n_updates"] > 10
+
+
+def test_sampling_starts_on_all_ranks_at_once(ranks):
+    """A rank whose stream is full waits for the others, so no rank enters an update alone."""
+    results, _ = ranks
+    expected = [False] * LENGTH + [True]
+    assert [r["sampling_agreed"] for r in results] == [expected, expected]
+
+
+def test_each_rank_steps_its_own_worlds_and_only_rank_zero_logs(ranks):
+    results, _ = ranks
+    assert not torch.equal(results[0]["first_obs"], results[1]["first_obs"])
+    assert results[0]["log_formats"] >= 1 and results[1]["log_formats"] == 0
 
 
 def test_counters_are_global(ranks):
