@@ -1,0 +1,86 @@
+"""Adapt a pre-trained DreamerV3 to the broken robot, reward-free (the method) or privileged.
+
+    python examples/adapt.py --preset quick                         # shipped PointReach checkpoint
+    python examples/adapt.py --preset quick --mode privileged
+    python examples/adapt.py --preset paper --task OrbitalNavigation-v0 --checkpoint orbital.zip
+
+Prints the progress of the pre-trained policy on the broken robot (zero-shot) and after adapting.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import time
+
+import torch
+from protocol import PROTOCOLS, Protocol
+from tasks import DEGRADATIONS, make_env
+
+from sb3_dreamer import DreamerV3
+from sb3_dreamer.evaluation import ProgressCallback, evaluate_progress
+
+SHIPPED = pathlib.Path(__file__).resolve().parent / "checkpoints" / "point_reach.zip"
+MODES = ("reward-free", "privileged")
+
+
+def load_for_adaptation(checkpoint: pathlib.Path, protocol: Protocol, task: str, seed: int,
+                        device: str = "auto") -> tuple[DreamerV3, object]:
+    """The pre-trained agent and one broken world with nominal physics, both seeded with ``seed``."""
+    env = make_env(task, broken=True, num_envs=1, seed=seed, randomize=False,
+                   device=None if device == "auto" else device)
+    overrides = {} if protocol.behavior_lr is None else {"learning_rate": protocol.behavior_lr}
+    model = DreamerV3.load(checkpoint, env=env, device=device, **overrides)
+    model.set_random_seed(seed)
+    return model, env
+
+
+def adapt(model: DreamerV3, env, protocol: Protocol, mode: str, minutes: float | None = None,
+          progress_bar: bool = False) -> ProgressCallback:
+    """Run ``mode`` adaptation for ``minutes`` of interaction; returns the progress it recorded."""
+    if mode not in MODES:
+        raise ValueError(f"unknown adaptation mode {mode!r}; choose one of {MODES}")
+    method = model.reward_free_adapt if mode == "reward-free" else model.adapt
+    progress = ProgressCallback()
+    method(env, minutes=minutes or protocol.minutes, train_ratio=protocol.train_ratio,
+           world_model_lr=protocol.world_model_lr, action_noise=protocol.action_noise, callback=progress,
+           progress_bar=progress_bar)
+    return progress
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--preset", choices=sorted(PROTOCOLS), default="quick")
+    parser.add_argument("--task", choices=sorted(DEGRADATIONS), help="default: the preset's first task")
+    parser.add_argument("--checkpoint", type=pathlib.Path, default=SHIPPED,
+                        help="pre-trained agent (default: the shipped PointReach one)")
+    parser.add_argument("--mode", choices=MODES, default="reward-free")
+    parser.add_argument("--minutes", type=float, help="interaction time (default: the preset's)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes before and after")
+    parser.add_argument("--device", default="auto", help="torch device of the agent: auto, cpu, cuda")
+    parser.add_argument("--out", type=pathlib.Path, help="save the adapted agent here")
+    parser.add_argument("--progress-bar", action="store_true")
+    args = parser.parse_args(argv)
+
+    if args.preset == "quick":
+        torch.set_num_threads(1)  # the debug model is launch-bound: more threads only spin
+    protocol = PROTOCOLS[args.preset]
+    task = args.task or protocol.tasks[0]
+    model, env = load_for_adaptation(args.checkpoint, protocol, task, args.seed, args.device)
+    before = evaluate_progress(model, env, args.episodes)
+    start = time.perf_counter()
+    progress = adapt(model, env, protocol, args.mode, args.minutes, args.progress_bar)
+    elapsed = time.perf_counter() - start
+    after = evaluate_progress(model, env, args.episodes)
+    minutes = args.minutes or protocol.minutes
+    print(f"{task} with {DEGRADATIONS[task]}, {args.mode} adaptation for {minutes:g} minutes "
+          f"({progress.num_timesteps} steps, {elapsed:.0f} s)")
+    print(f"  {progress.tracker.metric} zero-shot {before.mean():.3f} +- {before.std():.3f}")
+    print(f"  {progress.tracker.metric} adapted   {after.mean():.3f} +- {after.std():.3f}")
+    if args.out:
+        model.save(args.out)
+
+
+if __name__ == "__main__":
+    main()

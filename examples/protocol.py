@@ -1,0 +1,56 @@
+"""The two presets of the examples: ``quick`` (a CPU, minutes) and ``paper`` (the paper's protocol)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from sb3_dreamer import presets
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """Everything the examples need: pre-training, adaptation, seeds and the tasks."""
+
+    tasks: tuple[str, ...]
+    model: dict
+    pretrain_envs: int
+    pretrain_steps: int
+    minutes: float
+    train_ratio: float
+    world_model_lr: float
+    #: Learning rate of the actor-critic while adapting (the model's own by default).
+    behavior_lr: float | None
+    action_noise: float = 0.02
+    seeds: tuple[int, ...] = (0, 1, 2)
+    curve_points: int = 12
+
+
+#: Ours, for a laptop CPU: the toy ``PointReach`` with its motor reversed. Departures from the
+#: paper, each needed to show the method within minutes: the debug model (presets.CPU) at a 10x
+#: higher learning rate (3e-4) and a world-model rate of 1e-4 instead of 4e-6; 1.5 minutes of
+#: interaction (900 steps) at a training ratio of 512 instead of 60 minutes at 2048.
+QUICK = Protocol(
+    tasks=("PointReach",),
+    model={**presets.CPU, "learning_rate": 3e-4, "learning_starts": 256},
+    pretrain_envs=1,
+    pretrain_steps=6000,
+    minutes=1.5,
+    train_ratio=512.0,
+    world_model_lr=1e-4,
+    behavior_lr=3e-4,
+)
+
+#: The paper: size1m, 20 M pre-training steps at ratio 32 on 512 randomised worlds; 60 minutes
+#: of reward-free interaction on one broken world at ratio 2048, world-model rate 4e-6, noise 0.02.
+PAPER = Protocol(
+    tasks=("PlanetaryTraversal-v0", "OrbitalNavigation-v0", "Screwdriving-v0"),
+    model={**presets.PAPER},
+    pretrain_envs=512,
+    pretrain_steps=20_000_000,
+    minutes=60.0,
+    train_ratio=2048.0,
+    world_model_lr=4e-6,
+    behavior_lr=None,
+)
+
+PROTOCOLS = {"quick": QUICK, "paper": PAPER}

@@ -1,0 +1,97 @@
+"""Quickstart: break a pre-trained robot, then let it adapt without any reward.
+
+    python examples/quickstart.py                     # shipped PointReach checkpoint, CPU, minutes
+    python examples/quickstart.py --from-scratch      # pre-train first (about 5 more minutes)
+
+Scores the pre-trained agent on the nominal and on the broken robot (its motor reversed), adapts it
+reward-free (only the sequence model and dynamics prior learn, from the KL of new transitions; the
+actor-critic retrains in imagination on the frozen reward head), scores it again, prints a table
+and saves a plot of progress against interaction time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import time
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from adapt import SHIPPED, adapt, load_for_adaptation  # noqa: E402
+from pretrain import pretrain  # noqa: E402
+from protocol import PROTOCOLS  # noqa: E402
+from tasks import DEGRADATIONS, make_env  # noqa: E402
+
+from sb3_dreamer.evaluation import evaluate_progress  # noqa: E402
+
+
+def plot(path: pathlib.Path, task: str, episodes, references: dict[str, np.ndarray], minutes: float) -> None:
+    """Episode progress while adapting, with the scores of the reference agents as lines."""
+    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
+    t = np.array([e.minutes for e in episodes])
+    score = np.array([e.score for e in episodes])
+    ax.plot(t, score, ".", alpha=0.3, color="tab:green", label="reward-free, each episode")
+    width = max(5, len(score) // 15)
+    smooth = np.convolve(score, np.ones(width) / width, mode="valid")
+    ax.plot(t[width - 1:], smooth, color="tab:green", lw=2, label=f"reward-free, mean of {width}")
+    for (name, values), color in zip(references.items(), ("tab:blue", "tab:red")):
+        ax.axhline(values.mean(), color=color, ls="--", label=name)
+    ax.set(xlabel="interaction time after the failure [min]", ylabel="task progress", xlim=(0, minutes),
+           ylim=(0, 1), title=f"{task}: {DEGRADATIONS[task]}")
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--preset", choices=sorted(PROTOCOLS), default="quick")
+    parser.add_argument("--task", choices=sorted(DEGRADATIONS), help="default: the preset's first task")
+    parser.add_argument("--checkpoint", type=pathlib.Path, default=SHIPPED,
+                        help="pre-trained agent (default: the shipped PointReach one)")
+    parser.add_argument("--from-scratch", action="store_true", help="pre-train instead of loading a checkpoint")
+    parser.add_argument("--minutes", type=float, help="interaction time after the failure (default: the preset's)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--episodes", type=int, default=30, help="evaluation episodes per score")
+    parser.add_argument("--device", default="auto", help="torch device of the agent: auto, cpu, cuda")
+    parser.add_argument("--plot", type=pathlib.Path, default=pathlib.Path("quickstart.png"))
+    args = parser.parse_args(argv)
+
+    if args.preset == "quick":
+        torch.set_num_threads(1)  # the debug model is launch-bound: more threads only spin
+    protocol = PROTOCOLS[args.preset]
+    task = args.task or protocol.tasks[0]
+    minutes = args.minutes or protocol.minutes
+    start = time.perf_counter()
+    checkpoint = args.checkpoint
+    if args.from_scratch:
+        checkpoint = pathlib.Path("quickstart_pretrained.zip")
+        print(f"pre-training on the nominal {task} for {protocol.pretrain_steps} steps ...")
+        pretrain(protocol, task, protocol.pretrain_steps, protocol.pretrain_envs, args.seed,
+                 device=args.device).save(checkpoint)
+    model, broken = load_for_adaptation(checkpoint, protocol, task, args.seed, args.device)
+    nominal = make_env(task, broken=False, num_envs=1, seed=args.seed + 1000, randomize=False,
+                       device=None if args.device == "auto" else args.device)
+    scores = {"pre-trained, nominal robot": evaluate_progress(model, nominal, args.episodes),
+              "zero-shot, broken robot": evaluate_progress(model, broken, args.episodes)}
+    print(f"adapting reward-free for {minutes:g} minutes of interaction ...")
+    progress = adapt(model, broken, protocol, "reward-free", minutes)
+    scores["reward-free adapted, broken robot"] = evaluate_progress(model, broken, args.episodes)
+
+    metric = progress.tracker.metric
+    print(f"\n{task}, failure: {DEGRADATIONS[task]}  ({args.episodes} episodes each, deterministic policy)")
+    print(f"{'agent':<36}{metric:>10}{'std':>8}")
+    for name, values in scores.items():
+        print(f"{name:<36}{values.mean():>10.3f}{values.std():>8.3f}")
+    plot(args.plot, task, progress.tracker.episodes,
+         {k: scores[k] for k in ("pre-trained, nominal robot", "zero-shot, broken robot")}, minutes)
+    print(f"\nplot: {args.plot}   total time {time.perf_counter() - start:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

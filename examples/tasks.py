@@ -1,0 +1,79 @@
+"""The tasks the examples run, nominal or broken, as SB3 VecEnvs.
+
+``PointReach`` is a CPU-sized stand-in with a known morphological failure (its motor is wired
+backwards), so the method can be seen in minutes; the three Newton tasks are the paper's, each
+with its failure mode.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+
+
+class PointReach(gym.Env):
+    """Drive a point on a line to a random target at 10 Hz; 20-step (2 s) episodes.
+
+    Reward ``-|x - target|`` per step; ``info["progress"]`` is ``exp(-|x - target|)``, so an
+    episode's progress is about 0.9 for a good policy, 0.63 for standing still and under 0.3 for
+    one that drives away. ``gain`` is how far a full action moves the point per step; the
+    ``"reversed_motor"`` failure flips its sign.
+    """
+
+    metadata = {"render_modes": []}
+    control_dt = 0.1
+    episode_length = 20
+
+    def __init__(self, gain: float = 0.3) -> None:
+        self.gain = gain
+        self.observation_space = spaces.Box(-2.0, 2.0, (2,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def _obs(self) -> np.ndarray:
+        return np.array([self.x, self.target], np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.x, self.t = 0.0, 0
+        self.target = float(self.np_random.uniform(-1.0, 1.0))
+        return self._obs(), {}
+
+    def step(self, action):
+        action = float(np.asarray(action).reshape(-1)[0])
+        if not np.isfinite(action):
+            raise ValueError(f"action must be finite, got {action}")
+        self.x = float(np.clip(self.x + self.gain * np.clip(action, -1.0, 1.0), -2.0, 2.0))
+        self.t += 1
+        distance = abs(self.x - self.target)
+        return self._obs(), -distance, False, self.t >= self.episode_length, {"progress": float(np.exp(-distance))}
+
+
+#: Task name -> its failure mode (the paper's, for the Newton tasks).
+DEGRADATIONS = {
+    "PointReach": "reversed_motor",
+    "OrbitalNavigation-v0": "thruster_failure",
+    "PlanetaryTraversal-v0": "wheel_failure",
+    "Screwdriving-v0": "tool_misalignment",
+}
+
+
+def make_env(task: str, broken: bool, num_envs: int = 1, seed: int | None = None,
+             randomize: bool = True, device: str | None = None) -> VecEnv:
+    """``num_envs`` worlds of ``task``, with its failure mode when ``broken``.
+
+    Newton tasks are randomised (pre-training) unless ``randomize`` is False; the paper adapts on
+    one nominal-physics world, so examples pass ``randomize=False`` with ``broken=True``.
+    """
+    if task not in DEGRADATIONS:
+        raise ValueError(f"unknown task {task!r}; choose one of {sorted(DEGRADATIONS)}")
+    if task == "PointReach":
+        gain = -0.3 if broken else 0.3
+        env = DummyVecEnv([lambda: PointReach(gain)] * num_envs)
+        env.seed(seed)
+        return env
+    from newton_tasks import make_vec_env
+
+    return make_vec_env(task, num_envs=num_envs, device=device, seed=seed, randomize=randomize,
+                        degradation=DEGRADATIONS[task] if broken else None)

@@ -1,0 +1,178 @@
+"""Reward-free adaptation and the privileged baseline: what trains, that no reward leaks in, that
+it works on a broken robot, and the progress tracking the paper's protocol is scored with."""
+
+from __future__ import annotations
+
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper
+
+from examples.tasks import PointReach as TimedPointReach
+from sb3_dreamer import DreamerV3
+from sb3_dreamer.adaptation import FreezePolicy
+from sb3_dreamer.evaluation import ProgressCallback, ProgressTracker, evaluate_progress, track_progress
+from sb3_dreamer.world_model import WorldModel
+from tests.conftest import TEST_KWARGS
+from tests.toy_envs import PointReach
+
+EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
+CHECKPOINT = EXAMPLES / "checkpoints" / "point_reach.zip"
+#: Few enough steps for a quick test, enough for a dozen updates at one update per step.
+ADAPT = dict(steps=48, train_ratio=256.0, world_model_lr=1e-4)
+
+
+@pytest.fixture(scope="module")
+def pretrained_path(tmp_path_factory, trained_model) -> pathlib.Path:
+    path = tmp_path_factory.mktemp("adaptation") / "pretrained.zip"
+    trained_model.save(path)
+    return path
+
+
+def _load(path: pathlib.Path, env, **kwargs) -> DreamerV3:
+    """A fresh copy of the pre-trained agent that updates after 33 steps (one sequence)."""
+    return DreamerV3.load(path, env=env, learning_starts=33, **kwargs)
+
+
+class GrabOptimizer(BaseCallback):
+    """Keeps the adaptation's optimiser and which parameters required grad while it ran."""
+
+    def _on_step(self) -> bool:
+        self.optimizer = self.locals["updater"].optimizer
+        self.requires_grad = {n: p.requires_grad for n, p in self.model.policy.named_parameters()}
+        return True
+
+
+def _world_model_params(model: DreamerV3, parts) -> dict[str, torch.Tensor]:
+    wm = model.policy.world_model
+    return {f"{part}.{n}": p.detach().clone() for part in parts for n, p in wm.get_submodule(part).named_parameters()}
+
+
+CASES = {
+    "reward-free dynamics": ("reward_free_adapt", "dynamics"),
+    "reward-free dynamics+continue": ("reward_free_adapt", "dynamics+continue"),
+    "reward-free all": ("reward_free_adapt", "all"),
+    "reward-free custom": ("reward_free_adapt", FreezePolicy(("rssm.sequence_model",), {"dyn": 1.0})),
+    "privileged all": ("adapt", "all"),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_frozen_parameters_stay_bit_identical_and_trainable_ones_change(pretrained_path, case):
+    method, freeze = CASES[case]
+    policy = FreezePolicy.resolve(freeze)
+    if method == "reward_free_adapt":
+        policy = policy.without_reward()
+    frozen_parts = [p for p in WorldModel.PARTS if p not in policy.trainable]
+    model = _load(pretrained_path, PointReach())
+    frozen_before = _world_model_params(model, frozen_parts)
+    trained_before = _world_model_params(model, policy.trainable)
+    actor_before = [p.detach().clone() for p in model.policy.actor.parameters()]
+    grab = GrabOptimizer()
+    getattr(model, method)(PointReach(), freeze=freeze, callback=grab, **ADAPT)
+
+    assert model._n_updates > 0
+    for name, value in _world_model_params(model, frozen_parts).items():
+        assert torch.equal(value, frozen_before[name]), f"frozen {name} changed"
+    for part in policy.trainable:
+        after = _world_model_params(model, [part])
+        assert any(not torch.equal(v, trained_before[n]) for n, v in after.items()), f"trainable {part} did not change"
+    assert any(not torch.equal(a, b) for a, b in zip(model.policy.actor.parameters(), actor_before))
+
+    wm = model.policy.world_model
+    trainable = {id(p) for part in policy.trainable for p in wm.get_submodule(part).parameters()}
+    trainable |= {id(p) for p in model.policy.behavior.parameters() if p.requires_grad}
+    held = [p for group in grab.optimizer.param_groups for p in group["params"]]
+    assert len(held) == len(trainable) and {id(p) for p in held} == trainable
+    lrs = sorted(group["lr"] for group in grab.optimizer.param_groups)
+    assert lrs == sorted([model.learning_rate] + [ADAPT["world_model_lr"]] * bool(policy.trainable))
+    wm_names = {f"world_model.{part}." for part in frozen_parts}
+    assert not any(grad for n, grad in grab.requires_grad.items() if any(n.startswith(w) for w in wm_names))
+    assert all(p.requires_grad for p in model.policy.world_model.parameters()), "requires_grad not restored"
+
+
+class Poison:
+    """A reward that raises on any use: reading it in any way fails the test."""
+
+    def _fail(self, *args, **kwargs):
+        raise AssertionError("a withheld reward was read")
+
+    __array__ = __getitem__ = __iter__ = __len__ = __float__ = __bool__ = __eq__ = _fail
+    __add__ = __radd__ = __mul__ = __rmul__ = __sub__ = __rsub__ = __neg__ = _fail
+    __hash__ = None
+
+
+class PoisonedRewards(VecEnvWrapper):
+    """Rewards (and episode returns) that are NaN or raise if read."""
+
+    def __init__(self, venv, raising: bool) -> None:
+        super().__init__(venv)
+        self.raising = raising
+
+    def reset(self):
+        return self.venv.reset()
+
+    def step_wait(self):
+        obs, _, dones, infos = self.venv.step_wait()
+        for i in np.flatnonzero(dones):
+            infos[i]["episode"] = {"r": Poison() if self.raising else np.nan, "l": 20, "t": 0.0}
+        return obs, Poison() if self.raising else np.full(self.num_envs, np.nan, np.float32), dones, infos
+
+
+@pytest.mark.parametrize("raising", [True, False], ids=["raising", "nan"])
+def test_poisoned_rewards_adapt_without_error_or_nan(pretrained_path, raising):
+    env = PoisonedRewards(DummyVecEnv([PointReach, PointReach]), raising)
+    model = _load(pretrained_path, env)
+    model.reward_free_adapt(env, **ADAPT)
+    assert model._n_updates > 0
+    for name, param in model.policy.named_parameters():
+        assert torch.isfinite(param).all(), name
+    assert "reward" not in model.adaptation_replay.data
+    assert len(model.adaptation_replay) > 0
+    # The poison is real: the privileged loop, which reads rewards, trips on it.
+    with pytest.raises((AssertionError, ValueError)):
+        _load(pretrained_path, env).adapt(env, **ADAPT)
+
+
+def test_minutes_become_steps_through_control_dt(pretrained_path):
+    model = _load(pretrained_path, TimedPointReach())
+    progress = ProgressCallback()
+    model.reward_free_adapt(TimedPointReach(), minutes=0.1, train_ratio=64.0, callback=progress)
+    assert progress.num_timesteps == 60  # 6 s of interaction at 10 Hz
+    assert [e.steps for e in progress.tracker.episodes] == [20, 40, 60]
+    np.testing.assert_allclose([e.minutes for e in progress.tracker.episodes], [2 / 60, 4 / 60, 6 / 60])
+    with pytest.raises(ValueError, match="control_dt"):
+        model.reward_free_adapt(PointReach(), minutes=1.0)
+
+
+def test_tracker_scores_mean_progress_or_return():
+    tracker = ProgressTracker(n_envs=2, control_dt=0.5)
+    for step, (progress, done) in enumerate([((0.2, 1.0), (False, False)), ((0.4, 1.0), (True, False))], 1):
+        infos = [{"progress": p} for p in progress]
+        tracker.update(infos, np.zeros(2), np.array(done), step)
+    assert tracker.metric == "progress"
+    assert tracker.episodes[0].score == pytest.approx(0.3) and tracker.episodes[0].minutes == pytest.approx(1 / 60)
+    # The env's own episode statistic wins over the accumulated one.
+    tracker.update([{"progress": 0.0}, {"progress": 1.0, "episode": {"progress": 0.75}}], np.zeros(2),
+                   np.array([False, True]), 3)
+    assert tracker.scores()[-1] == 0.75
+
+    returns = ProgressTracker(n_envs=1, control_dt=None)
+    for step, reward in enumerate([1.0, 2.0, 3.0], 1):
+        returns.update([{}], np.array([reward]), np.array([step == 3]), step)
+    assert returns.metric == "return" and returns.scores().tolist() == [6.0] and np.isnan(returns.episodes[0].minutes)
+    with pytest.raises(ValueError, match="progress"):
+        returns.update([{}], np.array([np.nan]), np.array([True]), 4)
+
+
+def test_evaluate_and_track_a_fixed_policy(pretrained_path):
+    model = _load(pretrained_path, TimedPointReach())
+    scores = evaluate_progress(model, TimedPointReach(), n_episodes=3)
+    assert scores.shape == (3,) and np.all((scores > 0) & (scores <= 1))
+    tracker = track_progress(model, DummyVecEnv([TimedPointReach] * 2), minutes=0.1)
+    assert len(tracker.episodes) == 6 and tracker.episodes[-1].minutes == pytest.approx(0.1)
