@@ -354,11 +354,9 @@ class DreamerV3(BaseAlgorithm):
         policy = self.policy
         world_params = freeze.apply(policy.world_model)
         behavior_params = [p for p in policy.behavior.parameters() if p.requires_grad]
-        optimizer = policy.make_optimizer([], self.learning_rate)
-        optimizer.param_groups.clear()
-        optimizer.add_param_group({**optimizer.defaults, "params": behavior_params})
+        optimizer = policy.make_optimizer(behavior_params, self.learning_rate)
         if world_params:
-            optimizer.add_param_group({**optimizer.defaults, "params": world_params, "lr": world_model_lr})
+            optimizer.add_param_group({"params": world_params, "lr": world_model_lr})
         scales = LossScales.from_config(policy)
         scales = LossScales(**{**scales.__dict__, **{k: freeze.losses.get(k, 0.0) for k in scales.world_model()},
                                "repval": 0.0 if reward_free else scales.repval})
