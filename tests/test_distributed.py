@@ -187,8 +187,13 @@ def test_first_update_matches_single_process(ranks, single_process_update):
         for name, grad in reference["grads"].items():
             torch.testing.assert_close(first["grads"][name], grad, rtol=1e-4, atol=1e-6 * grad.abs().max().item(),
                                        msg=lambda m, name=name: f"gradient of {name}: {m}")
+        # LaProp's first step moves every element by +-lr * warm-up ramp (4e-6 here): a gradient
+        # of the wrong sign would leave a gap four times the tolerance. (The return statistics,
+        # large numbers, have their own test below.)
         for key, value in reference["state"].items():
-            torch.testing.assert_close(first["state"][key], value, rtol=1e-5, atol=1e-6, msg=lambda m, key=key: f"{key}: {m}")
+            if "retnorm" not in key:
+                torch.testing.assert_close(first["state"][key], value, rtol=0.0, atol=1e-6,
+                                           msg=lambda m, key=key: f"{key}: {m}")
         assert first["metrics"].keys() == reference["metrics"].keys()
         for key, value in reference["metrics"].items():
             assert first["metrics"][key] == pytest.approx(value, rel=1e-4, abs=1e-6), key
