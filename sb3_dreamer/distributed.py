@@ -202,8 +202,9 @@ class DataParallelDreamerV3(DreamerV3):
     ``batch_size`` must divide by the world size and every rank must step the same number of
     worlds. Rank ``r`` seeds itself (torch, replay sampling and its env) with ``seed + r``;
     the parameters are broadcast from rank 0. :meth:`save` writes on rank 0 only and is a no-op
-    elsewhere, so checkpoint callbacks can run on every rank. Without a process group it is a
-    plain DreamerV3. Adaptation runs on one device: load the checkpoint with ``DreamerV3.load``.
+    elsewhere, so checkpoint callbacks can run on every rank. Without a process group (world size
+    1) it is a plain DreamerV3, adaptation included; across ranks, adaptation is refused: it runs
+    on one device, from the checkpoint loaded with ``DreamerV3.load``.
     """
 
     def _setup_model(self) -> None:
@@ -307,11 +308,11 @@ class DataParallelDreamerV3(DreamerV3):
         if self._rank == 0:
             super().save(path, exclude, include)
 
-    def adapt(self, *args: Any, **kwargs: Any):
-        raise NotImplementedError("adaptation runs on one device: save, then DreamerV3.load the checkpoint")
-
-    def reward_free_adapt(self, *args: Any, **kwargs: Any):
-        raise NotImplementedError("adaptation runs on one device: save, then DreamerV3.load the checkpoint")
+    def _adapt(self, *args: Any, **kwargs: Any):
+        if self._world > 1:
+            raise NotImplementedError("adaptation runs on one device: save on rank 0, then DreamerV3.load the "
+                                      "checkpoint in a single process")
+        return super()._adapt(*args, **kwargs)
 
 
 def make_data_parallel(model: DreamerV3) -> DataParallelDreamerV3:

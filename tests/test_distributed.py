@@ -138,6 +138,10 @@ def _rank_main(rank: int, port: int, out_dir: str) -> None:
             first_obs=trained.replay_buffer.data["observation"][:, :LENGTH].clone(),
             log_formats=len(trained.logger.output_formats),
         )
+        try:
+            trained.reward_free_adapt(PointReach(), steps=1)
+        except NotImplementedError as error:
+            result["adapt_refused"] = "one device" in str(error)
         trained.save(os.path.join(out_dir, f"model_rank{rank}.zip"))
         torch.save(result, os.path.join(out_dir, f"rank{rank}.pt"))
     finally:
@@ -253,6 +257,7 @@ def test_counters_are_global(ranks):
 
 def test_rank_zero_saves_a_single_device_checkpoint(ranks):
     results, out_dir = ranks
+    assert all(r.get("adapt_refused") for r in results)
     assert os.path.exists(os.path.join(out_dir, "model_rank0.zip"))
     assert not os.path.exists(os.path.join(out_dir, "model_rank1.zip"))
     loaded = DreamerV3.load(os.path.join(out_dir, "model_rank0.zip"), device="cpu")
@@ -270,6 +275,8 @@ def test_single_process_is_plain(monkeypatch):
     assert (context.rank, context.world_size, context.is_main) == (0, 1, True)
     model = DataParallelDreamerV3("MlpPolicy", PointReach(), seed=0, **TEST_KWARGS)
     assert type(model.replay_buffer) is not ShardedReplay and model.world_size == 1
+    model.reward_free_adapt(PointReach(), steps=2)
+    assert type(model.adaptation_replay) is not ShardedReplay
 
 
 def test_bad_setups_are_named(monkeypatch):
