@@ -35,6 +35,7 @@ from stable_baselines3.common.logger import Logger
 
 from sb3_dreamer.behavior import ReturnNormalizer
 from sb3_dreamer.dreamer import DreamerV3
+from sb3_dreamer.policies import DreamerPolicy
 from sb3_dreamer.replay import SequenceReplay
 from sb3_dreamer.update import DreamerUpdate, LossScales, dreamer_loss
 from sb3_dreamer.world_model import Latent
@@ -137,7 +138,7 @@ class DataParallelUpdate(DreamerUpdate):
     in one CUDA graph on GPUs.
     """
 
-    def __init__(self, policy, optimizer: torch.optim.Optimizer, scales: LossScales, world_size: int,
+    def __init__(self, policy: DreamerPolicy, optimizer: torch.optim.Optimizer, scales: LossScales, world_size: int,
                  cuda_graph: bool | None = None, amp: bool | None = None) -> None:
         super().__init__(policy, optimizer, scales, cuda_graph=cuda_graph, amp=amp)
         self.world_size = world_size
@@ -275,7 +276,7 @@ class DataParallelDreamerV3(DreamerV3):
                                     progress_bar and self._rank == 0)
 
     def _run_loop(self, total_timesteps, callback, log_interval, replay, updater, train_ratio, *args, **kwargs):
-        # The loop credits updates per local env step; each is world_size global env steps.
+        """The loop credits updates per step of this rank's worlds; each is ``world_size`` global steps."""
         super()._run_loop(total_timesteps, callback, log_interval, replay, updater, train_ratio * self._world,
                           *args, **kwargs)
 
