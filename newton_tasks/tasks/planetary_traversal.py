@@ -57,6 +57,9 @@ class PlanetaryTraversalConfig(TaskConfig):
         terrain_seed: seed of the course.
         incline_grade: rise over run of the ``"incline"`` terrain (it rises along +x).
         course: sizes and feature ranges of the course.
+        solver_iterations, line_search_iterations: MuJoCo-Warp solver limits (MuJoCo's defaults).
+            On GPU the slowest world sets the iteration count of all; at 10 / 10 the line search
+            sometimes stops early (MuJoCo-Warp prints a warning).
     """
 
     physics_dt: float = 0.02
@@ -70,6 +73,8 @@ class PlanetaryTraversalConfig(TaskConfig):
     terrain_seed: int = 0
     incline_grade: float = 0.3
     course: TerrainConfig = TerrainConfig()
+    solver_iterations: int = 100
+    line_search_iterations: int = 50
 
     def __post_init__(self) -> None:
         if self.terrain not in TERRAINS:
@@ -269,7 +274,9 @@ class PlanetaryTraversal(Task):
         # Per world: 4 wheels and the chassis, up to 4 heightfield contacts each, 4 rows per contact.
         # impratio 10 stiffens friction against normal forces: without it MuJoCo's soft friction lets
         # a braked rover creep down a 0.3 slope at ~2 mm/s.
-        return newton.solvers.SolverMuJoCo(model, nconmax=24, njmax=120, impratio=10.0)
+        c = self.config
+        return newton.solvers.SolverMuJoCo(model, nconmax=24, njmax=120, impratio=10.0,
+                                           iterations=c.solver_iterations, ls_iterations=c.line_search_iterations)
 
     def setup(self, sim: Sim) -> None:
         super().setup(sim)

@@ -5,8 +5,10 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.utils.env_checker import check_env
 
 from newton_tasks import make_vec_env
 from newton_tasks.robots import rover
@@ -190,6 +192,21 @@ def test_scripted_controller_solves_and_failure_hurts():
     nominal, degraded = per_world[~failed].mean(), per_world[failed].mean()
     assert nominal >= 0.7, nominal
     assert degraded < nominal - 0.1, (nominal, degraded)
+
+
+# ---------------------------------------------------------------- env contract
+def test_vec_env_contract(check_vec_env_contract):
+    env = make_vec_env(TASK, num_envs=3, device="cpu", seed=0, episode_steps=5)
+    check_vec_env_contract(env)
+    with pytest.raises(ValueError, match="wheel_failure"):
+        env.set_degradation("wheel_falure")
+    env.close()
+
+
+def test_gymnasium_one_world_env_passes_check_env():
+    env = gym.make(f"newton_tasks/{TASK}")
+    check_env(env.unwrapped, skip_render_check=True)
+    env.close()
 
 
 # ---------------------------------------------------------------- the course
