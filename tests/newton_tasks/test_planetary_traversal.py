@@ -97,6 +97,19 @@ def test_wheel_failure_changes_straight_line_drift(flat_drive):
     assert abs(yaw[3] - yaw[0]) > 5 * max(abs(yaw[0]), 0.01)
 
 
+def test_wheel_failure_switches_off_at_run_time(flat_drive):
+    env = flat_drive["env"]
+    env.set_degradation(None)
+    actions = np.zeros((4, 12), np.float32)
+    actions[:, rover.FRONT_RIGHT_STEER] = 1.0
+    actions[:, rover.FRONT_RIGHT_WHEEL] = 1.0
+    before = joint_positions(env.step(actions)[0])
+    for _ in range(10):
+        obs, _, _, _ = env.step(actions)
+    moved = joint_positions(obs) - before
+    assert (moved[:, rover.FRONT_RIGHT_STEER] > 0.1).all() and (moved[:, rover.FRONT_RIGHT_WHEEL] > 0.3).all()
+
+
 def test_render_shows_rover_and_terrain(flat_drive):
     env = flat_drive["env"]
     env.render_mode = "rgb_array"
