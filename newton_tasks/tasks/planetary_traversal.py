@@ -38,7 +38,7 @@ LOCK_STIFFNESS = 2.0e4
 """Drive stiffness [N m / rad] that holds a seized joint inside 1 mrad under the ~10 N m loads of
 random driving (measured peaks near 100 N m, hence the effort limit)."""
 LOCK_DAMPING = 500.0
-"""Drive damping [N m s / rad] of a seized joint; 2000 made MuJoCo-Warp diverge at 100 Hz."""
+"""Drive damping [N m s / rad] of a seized joint (2000 made MuJoCo-Warp diverge under random driving)."""
 LOCK_EFFORT = 1.0e4
 
 
@@ -51,7 +51,6 @@ class PlanetaryTraversalConfig(TaskConfig):
 
     Attributes:
         target_speed: speed to track along the line, m/s.
-        target_distance: the target sits this far ahead of the rover's projection on the line, m.
         spawn_jitter: start position in U(-x, x) metres per axis around a spawn pad; yaw is U(-pi, pi).
         terrain: ``"course"`` (the procedural obstacle course), ``"flat"`` or ``"incline"``.
         terrain_seed: seed of the course.
@@ -67,7 +66,6 @@ class PlanetaryTraversalConfig(TaskConfig):
     episode_steps: int = 3000
     substeps: int = 1
     target_speed: float = 0.15
-    target_distance: float = 1.0
     spawn_jitter: float = 0.1
     terrain: str = "course"
     terrain_seed: int = 0
