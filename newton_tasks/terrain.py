@@ -1,14 +1,13 @@
 """Procedural obstacle course: a seeded heightfield of square tiles, each with one kind of feature.
 
-Each tile also draws a difficulty in [0, 1] that places its feature within the ranges of TASKS.md
-(a 0.05 m step at 0, a 0.2 m step at 1), so every course mixes easy and hard ground. Slopes and steps
-run across one axis of their tile (a ridge or a trench), so a rover crossing the other way meets flat
-ground.
-
 Feature kinds follow TASKS.md section 1: slopes, steps, rough ground, discrete obstacles, rocks, pits
-and waves. Every tile has a flat spawn pad at its centre and meets its neighbours at height zero, so
-the course is continuous. One heightfield is shared by all worlds (MuJoCo-Warp collides against it
-at a cost that does not grow with its size); worlds differ by the tile they spawn on.
+and waves. Feature tiles alternate with lightly rough ones (a checkerboard), and each feature tile
+draws a difficulty in [0, 1] that places it within the TASKS.md ranges (a 0.05 m step at 0, a 0.2 m
+step at 1), so every course mixes easy and hard ground. Slopes and steps run across one axis of
+their tile (a ridge or a trench). Every tile has a flat spawn pad at its centre and meets its
+neighbours at height zero, so the course is continuous. One heightfield is shared by all worlds
+(MuJoCo-Warp collides against it at a cost that does not grow with its size); worlds differ by the
+pad they spawn on.
 """
 
 from __future__ import annotations
