@@ -59,38 +59,45 @@ class DistributedContext:
         return self.rank == 0
 
 
-def init_distributed(device: str = "auto") -> DistributedContext:
+def init_distributed(device: str | torch.device = "auto") -> DistributedContext:
     """Join the process group torchrun describes (NCCL on CUDA, gloo on CPU).
 
-    Each rank trains on ``cuda:LOCAL_RANK`` (``device="auto"`` with CUDA present, or
-    ``"cuda"``) or on the CPU. Without torchrun's variables this is a plain single process of
-    world size 1, so one script serves both launches. NVLink multicast is always switched off
-    (``NCCL_NVLS_ENABLE=0``): on a shared host it can put GPUs out of service.
+    Under torchrun each rank trains on ``cuda:LOCAL_RANK`` (``device`` ``"auto"`` with CUDA
+    present, or ``"cuda"``) or on the CPU (``"cpu"``). Without torchrun's variables this is a
+    plain single process of world size 1 on ``device``, so one script serves both launches.
+    NVLink multicast is always switched off (``NCCL_NVLS_ENABLE=0``): on a shared host it can put
+    GPUs out of service.
     """
-    if device not in ("auto", "cuda", "cpu"):
-        raise ValueError(f"device must be 'auto', 'cuda' or 'cpu', not {device!r}")
-    use_cuda = device == "cuda" or (device == "auto" and torch.cuda.is_available())
-    if use_cuda and not torch.cuda.is_available():
-        raise RuntimeError("device='cuda' was asked for but torch sees no CUDA device")
+    os.environ["NCCL_NVLS_ENABLE"] = "0"
+    if str(device) == "auto":
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    try:
+        device = torch.device(device)
+    except RuntimeError as error:
+        raise ValueError(f"unknown device {device!r}: use 'auto', 'cpu', 'cuda' or 'cuda:N'") from error
+    if device.type not in ("cpu", "cuda"):
+        raise ValueError(f"data-parallel training runs on 'cpu' or 'cuda', not {device}")
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise RuntimeError(f"device {device} was asked for but torch sees no CUDA device")
     present = [name for name in TORCHRUN_VARS if name in os.environ]
     if not present:
-        return DistributedContext(0, 1, 0, torch.device("cuda", 0) if use_cuda else torch.device("cpu"))
+        return DistributedContext(0, 1, 0, device)
     missing = [name for name in TORCHRUN_VARS if name not in os.environ]
     if missing:
         raise RuntimeError(f"incomplete torchrun environment: {missing} unset while {present} are set")
+    if device.index is not None:
+        raise ValueError(f"under torchrun each rank trains on cuda:LOCAL_RANK; pass 'cuda' or 'auto', not {device}")
     rank, world_size, local_rank = (int(os.environ[name]) for name in ("RANK", "WORLD_SIZE", "LOCAL_RANK"))
-    os.environ["NCCL_NVLS_ENABLE"] = "0"
+    use_cuda = device.type == "cuda"
     if use_cuda:
         if local_rank >= torch.cuda.device_count():
             raise RuntimeError(f"LOCAL_RANK {local_rank} has no GPU: this host has {torch.cuda.device_count()}")
-        rank_device = torch.device("cuda", local_rank)
-        torch.cuda.set_device(rank_device)
-    else:
-        rank_device = torch.device("cpu")
+        device = torch.device("cuda", local_rank)
+        torch.cuda.set_device(device)
     if not dist.is_initialized():
         dist.init_process_group("nccl" if use_cuda else "gloo", rank=rank, world_size=world_size,
-                                device_id=rank_device if use_cuda else None)
-    return DistributedContext(rank, world_size, local_rank, rank_device)
+                                device_id=device if use_cuda else None)
+    return DistributedContext(rank, world_size, local_rank, device)
 
 
 def _world() -> tuple[int, int]:
@@ -317,7 +324,7 @@ class DataParallelDreamerV3(DreamerV3):
 
 
 def make_data_parallel(model: DreamerV3) -> DataParallelDreamerV3:
-    """Make an existing, not yet trained-on-data ``model`` data-parallel, in place, and return it.
+    """Make an existing ``model`` that has not collected data yet data-parallel, in place; return it.
 
     Like ``torch.nn.utils.parametrize``, this changes the object's class to the subclass that
     adds the behaviour (:class:`DataParallelDreamerV3`): the policy, env and counters are kept,

@@ -285,8 +285,10 @@ def test_bad_setups_are_named(monkeypatch):
         monkeypatch.delenv(name, raising=False)
     with pytest.raises(RuntimeError, match="incomplete torchrun environment"):
         init_distributed("cpu")
-    with pytest.raises(ValueError, match="device must be"):
+    with pytest.raises(ValueError, match="unknown device"):
         init_distributed("gpu")
+    with pytest.raises(ValueError, match="runs on 'cpu' or 'cuda'"):
+        init_distributed("meta")
     model = DreamerV3("MlpPolicy", PointReach(), seed=0, **TEST_KWARGS)
     model.learn(40)
     with pytest.raises(ValueError, match="replay already holds"):
