@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from datetime import timedelta
 from typing import Any
 
 import numpy as np
@@ -59,14 +60,15 @@ class DistributedContext:
         return self.rank == 0
 
 
-def init_distributed(device: str | torch.device = "auto") -> DistributedContext:
+def init_distributed(device: str | torch.device = "auto", timeout: timedelta | None = None) -> DistributedContext:
     """Join the process group torchrun describes (NCCL on CUDA, gloo on CPU).
 
     Under torchrun each rank trains on ``cuda:LOCAL_RANK`` (``device`` ``"auto"`` with CUDA
     present, or ``"cuda"``) or on the CPU (``"cpu"``). Without torchrun's variables this is a
     plain single process of world size 1 on ``device``, so one script serves both launches.
     NVLink multicast is always switched off (``NCCL_NVLS_ENABLE=0``): on a shared host it can put
-    GPUs out of service.
+    GPUs out of service. ``timeout`` bounds each collective (PyTorch's default when None), so a rank
+    that died does not leave the others waiting for long.
     """
     os.environ["NCCL_NVLS_ENABLE"] = "0"
     if str(device) == "auto":
@@ -96,7 +98,7 @@ def init_distributed(device: str | torch.device = "auto") -> DistributedContext:
         torch.cuda.set_device(device)
     if not dist.is_initialized():
         dist.init_process_group("nccl" if use_cuda else "gloo", rank=rank, world_size=world_size,
-                                device_id=device if use_cuda else None)
+                                timeout=timeout, device_id=device if use_cuda else None)
     return DistributedContext(rank, world_size, local_rank, device)
 
 

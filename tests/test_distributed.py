@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import socket
+from datetime import timedelta
 
 import numpy as np
 import pytest
@@ -114,7 +115,7 @@ def _rank_main(rank: int, port: int, out_dir: str) -> None:
     os.environ.update(RANK=str(rank), WORLD_SIZE=str(WORLD), LOCAL_RANK=str(rank),
                       MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
     torch.set_num_threads(1)
-    context = init_distributed("cpu")
+    context = init_distributed("cpu", timeout=timedelta(seconds=120))
     try:
         # (b) the first update; each rank starts from its own random init, rank 0's is broadcast.
         model = make_data_parallel(DreamerV3("MlpPolicy", PointReach(), seed=10 * rank, **TEST_KWARGS))
@@ -271,7 +272,7 @@ def test_rank_zero_saves_a_single_device_checkpoint(ranks):
 def test_single_process_is_plain(monkeypatch):
     for name in ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"):
         monkeypatch.delenv(name, raising=False)
-    context = init_distributed("cpu")
+    context = init_distributed("cpu", timeout=timedelta(seconds=120))
     assert (context.rank, context.world_size, context.is_main) == (0, 1, True)
     model = DataParallelDreamerV3("MlpPolicy", PointReach(), seed=0, **TEST_KWARGS)
     assert type(model.replay_buffer) is not ShardedReplay and model.world_size == 1
