@@ -144,6 +144,10 @@ def _rank_main(rank: int, port: int, out_dir: str) -> None:
         except NotImplementedError as error:
             result["adapt_refused"] = "one device" in str(error)
         trained.save(os.path.join(out_dir, f"model_rank{rank}.zip"))
+        dist.barrier()
+        resumed = DataParallelDreamerV3.load(os.path.join(out_dir, "model_rank0.zip"), env=PointReach(), device="cpu")
+        result["resumed"] = (resumed.seed, isinstance(resumed.replay_buffer, ShardedReplay),
+                             all(torch.equal(v, result["state"][k]) for k, v in resumed.policy.state_dict().items()))
         torch.save(result, os.path.join(out_dir, f"rank{rank}.pt"))
     finally:
         dist.destroy_process_group()
@@ -267,6 +271,8 @@ def test_rank_zero_saves_a_single_device_checkpoint(ranks):
         assert torch.equal(value, results[0]["state"][key]), key
     action, _ = loaded.predict(np.zeros(2, np.float32))
     assert action.shape == (1,)
+    # Every rank can resume from it: same parameters, its own shard and seed.
+    assert [r["resumed"] for r in results] == [(0, True, True), (1, True, True)]
 
 
 def test_single_process_is_plain(monkeypatch):
