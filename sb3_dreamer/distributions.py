@@ -47,14 +47,16 @@ def twohot_encode(x: torch.Tensor, bins: torch.Tensor) -> torch.Tensor:
 def twohot_mean(logits: torch.Tensor, bins: torch.Tensor) -> torch.Tensor:
     """Expected value of a two-hot categorical over the symmetric ``bins`` of :func:`symexp_bins`.
 
-    The negative and positive halves are summed separately in mirrored order, so a uniform
-    distribution gives exactly zero, as a zero-initialised head must predict.
+    Each bin is first added to its mirror image, b * (p_pos - p_neg) in effect, and only then are
+    the pairs summed. The outer bins reach +-5e8, so summing each half on its own would cancel
+    catastrophically in float32; pairing keeps the mean exact to float32 precision and makes a
+    uniform distribution (a zero-initialised head) predict exactly zero.
     """
     probs = torch.softmax(logits.float(), -1)
     mid = len(bins) // 2
-    negative = (probs[..., :mid] * bins[:mid]).flip(-1).sum(-1)
-    positive = (probs[..., mid + 1 :] * bins[mid + 1 :]).sum(-1)
-    return negative + positive
+    weighted = probs * bins
+    pairs = weighted[..., :mid].flip(-1) + weighted[..., mid + 1 :]
+    return pairs.sum(-1) + weighted[..., mid]
 
 
 def twohot_loss(logits: torch.Tensor, target: torch.Tensor, bins: torch.Tensor) -> torch.Tensor:

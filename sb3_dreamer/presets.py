@@ -104,7 +104,9 @@ PAPER: dict = dict(size="size1m", batch_size=16, batch_length=64, train_ratio=32
 #:   - batch 8 x 32 instead of 16 x 64: 4x fewer replayed steps per update; noisier gradients.
 #:   - ``imag_last=8``: imagination from the last 8 of 32 posterior states per sequence, 4x fewer
 #:     imagined rollouts; the critic sees fewer start states per update.
-#:   - ``warmup=100``: the learning rate ramps up over 100 instead of 1000 updates, because quick
-#:     runs only make a few thousand updates.
-CPU: dict = dict(size="debug", batch_size=8, batch_length=32, train_ratio=64.0,
+#:   - ``learning_rate=1e-3`` and ``warmup=100``: quick runs make only a few thousand updates; at
+#:     the recipe's 4e-5 the reward head alone needs thousands. Less stable on hard tasks.
+#:   - ``train_ratio=256`` (one update per env step at this batch): sample-efficient, so short
+#:     demos learn within a few thousand env steps; costs compute per env step.
+CPU: dict = dict(size="debug", batch_size=8, batch_length=32, train_ratio=256.0, learning_rate=1e-3,
                  config={"imag_last": 8, "warmup": 100})

@@ -11,8 +11,10 @@ from tests.toy_envs import PointReach
 # Tiny models are launch-bound: one intra-op thread avoids spin-waiting on the 2-core CI machine.
 torch.set_num_threads(1)
 
-#: The CPU preset with the warm-up cut further, for API tests that make a few dozen updates.
-TEST_KWARGS = {**presets.CPU, "learning_starts": 64, "config": {**presets.CPU["config"], "warmup": 10}}
+#: The CPU preset at a quarter of its train ratio and with the warm-up cut further, for API tests
+#: that need a few dozen updates, not learning.
+TEST_KWARGS = {**presets.CPU, "train_ratio": 64.0, "learning_starts": 64,
+               "config": {**presets.CPU["config"], "warmup": 10}}
 
 
 @pytest.fixture(scope="session")

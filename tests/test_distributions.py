@@ -75,3 +75,13 @@ def test_categorical_kl_hand_value():
     q = torch.log(torch.tensor([0.25, 0.75]))
     expected = 0.5 * math.log(0.5 / 0.25) + 0.5 * math.log(0.5 / 0.75)
     torch.testing.assert_close(categorical_kl(p, q), torch.tensor(expected))
+
+
+def test_twohot_mean_is_exact_for_small_values_despite_huge_outer_bins():
+    bins = symexp_bins(31)  # outer bins +-4.9e8: summing each half separately loses everything
+    for value in (0.3, -1.7, 12.5):
+        logits = torch.log(twohot_encode(torch.tensor([value]), bins).clamp_min(1e-30))
+        logits = torch.logaddexp(logits, torch.full_like(logits, -3.0))  # some mass on every bin
+        probs = torch.softmax(logits, -1).double()
+        expected = (probs * bins.double()).sum(-1)
+        torch.testing.assert_close(twohot_mean(logits, bins).double(), expected, atol=1e-2, rtol=1e-4)
