@@ -38,8 +38,7 @@ from sb3_dreamer.behavior import ReturnNormalizer
 from sb3_dreamer.dreamer import DreamerV3
 from sb3_dreamer.policies import DreamerPolicy
 from sb3_dreamer.replay import SequenceReplay
-from sb3_dreamer.update import DreamerUpdate, LossScales, dreamer_loss
-from sb3_dreamer.world_model import Latent
+from sb3_dreamer.update import DreamerUpdate, LossScales
 
 #: torchrun's description of one process; all are needed to join a group.
 TORCHRUN_VARS = ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT")
@@ -152,24 +151,14 @@ class DataParallelUpdate(DreamerUpdate):
         super().__init__(policy, optimizer, scales, cuda_graph=cuda_graph, amp=amp)
         self.world_size = world_size
 
-    def _step(self, batch: dict[str, torch.Tensor]) -> tuple[Latent, dict[str, torch.Tensor]]:
-        self.optimizer.zero_grad(set_to_none=True)
-        with torch.autocast(self.policy.device.type, dtype=torch.bfloat16, enabled=self.amp):
-            loss, post, metrics = dreamer_loss(self.policy, batch, self.scales)
-        loss.backward()
-        self._average_gradients()
-        self.optimizer.step()
-        self.policy.behavior.update_slow_critic()
-        return post, self._average_metrics(metrics)
-
-    def _average_gradients(self) -> None:
+    def _reduce_gradients(self) -> None:
         grads = [p.grad for group in self.optimizer.param_groups for p in group["params"] if p.grad is not None]
         flat = torch.cat([g.reshape(-1) for g in grads])
         dist.all_reduce(flat)
         flat.div_(self.world_size)
         torch._foreach_copy_(grads, [part.view_as(g) for part, g in zip(flat.split([g.numel() for g in grads]), grads)])
 
-    def _average_metrics(self, metrics: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    def _reduce_metrics(self, metrics: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         values = torch.stack([value.detach().float() for value in metrics.values()])
         dist.all_reduce(values)
         values.div_(self.world_size)

@@ -106,9 +106,17 @@ class DreamerUpdate:
         with torch.autocast(self.policy.device.type, dtype=torch.bfloat16, enabled=self.amp):
             loss, post, metrics = dreamer_loss(self.policy, batch, self.scales)
         loss.backward()
+        self._reduce_gradients()
         self.optimizer.step()
         self.policy.behavior.update_slow_critic()
-        return post, metrics
+        return post, self._reduce_metrics(metrics)
+
+    def _reduce_gradients(self) -> None:
+        """Hook between backward and the optimiser step; data-parallel training averages here."""
+
+    def _reduce_metrics(self, metrics: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """Hook on the step's metrics; data-parallel training averages them over ranks."""
+        return metrics
 
     def __call__(self, batch: dict[str, torch.Tensor]) -> tuple[Latent, dict[str, torch.Tensor]]:
         """One update on ``batch``; returns the posterior latents (for replay) and metrics."""

@@ -73,7 +73,7 @@ def flat_drive():
 
 
 def test_drives_straight_at_commanded_speed(flat_drive):
-    env, p0, p1 = flat_drive["env"], flat_drive["p0"], flat_drive["p1"]
+    env, p1 = flat_drive["env"], flat_drive["p1"]
     along, lateral = line_frame(env, p1)
     speed = along[0] / (FLAT_STEPS * env.control_dt)
     expected = DRIVE * WHEEL_SPEED_PER_ACTION * rover.RoverGeometry().wheel_radius
