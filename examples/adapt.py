@@ -20,7 +20,7 @@ from tasks import DEGRADATIONS, make_env
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.evaluation import ProgressCallback, evaluate_progress
 
-SHIPPED = pathlib.Path(__file__).resolve().parent / "checkpoints" / "point_reach.zip"
+SHIPPED = pathlib.Path(__file__).resolve().parent / "checkpoints" / "PointReach.zip"
 MODES = ("reward-free", "privileged")
 
 

@@ -27,14 +27,14 @@ class Protocol:
 
 #: Ours, for a laptop CPU: the toy ``PointReach`` with its motor reversed. Departures from the
 #: paper, each needed to show the method within minutes: the debug model (presets.CPU) at a 10x
-#: higher learning rate (3e-4) and a world-model rate of 1e-4 instead of 4e-6; 1.5 minutes of
-#: interaction (900 steps) at a training ratio of 512 instead of 60 minutes at 2048.
+#: higher learning rate (3e-4) and a world-model rate of 1e-4 instead of 4e-6; 1 minute of
+#: interaction (600 steps at 10 Hz) at a training ratio of 512 instead of 60 minutes at 2048.
 QUICK = Protocol(
     tasks=("PointReach",),
     model={**presets.CPU, "learning_rate": 3e-4, "learning_starts": 256},
     pretrain_envs=1,
-    pretrain_steps=6000,
-    minutes=1.5,
+    pretrain_steps=8000,
+    minutes=1.0,
     train_ratio=512.0,
     world_model_lr=1e-4,
     behavior_lr=3e-4,

@@ -3,9 +3,8 @@ it works on a broken robot, and the progress tracking the paper's protocol is sc
 
 from __future__ import annotations
 
+import importlib
 import pathlib
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -14,6 +13,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper
 
 from examples.tasks import PointReach as TimedPointReach
+from examples.tasks import make_env
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.adaptation import FreezePolicy
 from sb3_dreamer.evaluation import ProgressCallback, ProgressTracker, evaluate_progress, track_progress
@@ -22,7 +22,7 @@ from tests.conftest import TEST_KWARGS
 from tests.toy_envs import PointReach
 
 EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
-CHECKPOINT = EXAMPLES / "checkpoints" / "point_reach.zip"
+CHECKPOINT = EXAMPLES / "checkpoints" / "PointReach.zip"
 #: Few enough steps for a quick test, enough for a dozen updates at one update per step.
 ADAPT = dict(steps=48, train_ratio=256.0, world_model_lr=1e-4)
 
@@ -176,3 +176,23 @@ def test_evaluate_and_track_a_fixed_policy(pretrained_path):
     assert scores.shape == (3,) and np.all((scores > 0) & (scores <= 1))
     tracker = track_progress(model, DummyVecEnv([TimedPointReach] * 2), minutes=0.1)
     assert len(tracker.episodes) == 6 and tracker.episodes[-1].minutes == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize("script", ["quickstart", "pretrain", "adapt", "reproduce_paper"])
+def test_examples_have_help(script, monkeypatch, capsys):
+    monkeypatch.syspath_prepend(str(EXAMPLES))
+    with pytest.raises(SystemExit) as exit_:
+        importlib.import_module(script).main(["--help"])
+    assert exit_.value.code == 0
+    assert "--preset" in capsys.readouterr().out
+
+
+def test_shipped_checkpoint_reaches_and_fails_when_broken():
+    """The examples start from this agent: good on the nominal robot, failing when its motor is
+    reversed. Measured: 0.879 +- 0.079 and 0.278 +- 0.140 over 30 episodes (standard errors 0.015
+    and 0.026), so the bounds sit more than 3 standard errors away."""
+    scores = {}
+    for broken in (False, True):
+        env = make_env("PointReach", broken=broken, seed=1000)
+        scores[broken] = evaluate_progress(DreamerV3.load(CHECKPOINT, env=env), env, 30).mean()
+    assert scores[False] > 0.8 and scores[True] < 0.4, scores
