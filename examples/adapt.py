@@ -15,6 +15,7 @@ import time
 
 import torch
 from protocol import PROTOCOLS, Protocol
+from stable_baselines3.common.vec_env import VecEnv
 from tasks import DEGRADATIONS, make_env
 
 from sb3_dreamer import DreamerV3
@@ -24,13 +25,12 @@ SHIPPED = pathlib.Path(__file__).resolve().parent / "checkpoints" / "PointReach.
 MODES = ("reward-free", "privileged")
 
 
-def load_for_adaptation(checkpoint: pathlib.Path, protocol: Protocol, task: str, seed: int,
-                        device: str = "auto") -> tuple[DreamerV3, object]:
+def load_for_adaptation(checkpoint: pathlib.Path, task: str, seed: int,
+                        device: str = "auto") -> tuple[DreamerV3, VecEnv]:
     """The pre-trained agent and one broken world with nominal physics, both seeded with ``seed``."""
     env = make_env(task, broken=True, num_envs=1, seed=seed, randomize=False,
                    device=None if device == "auto" else device)
-    overrides = {} if protocol.behavior_lr is None else {"learning_rate": protocol.behavior_lr}
-    model = DreamerV3.load(checkpoint, env=env, device=device, **overrides)
+    model = DreamerV3.load(checkpoint, env=env, device=device)
     model.set_random_seed(seed)
     return model, env
 
@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> None:
         torch.set_num_threads(1)  # the debug model is launch-bound: more threads only spin
     protocol = PROTOCOLS[args.preset]
     task = args.task or protocol.tasks[0]
-    model, env = load_for_adaptation(args.checkpoint, protocol, task, args.seed, args.device)
+    model, env = load_for_adaptation(args.checkpoint, task, args.seed, args.device)
     before = evaluate_progress(model, env, args.episodes)
     start = time.perf_counter()
     progress = adapt(model, env, protocol, args.mode, args.minutes, args.progress_bar)

@@ -18,26 +18,24 @@ class Protocol:
     minutes: float
     train_ratio: float
     world_model_lr: float
-    #: Learning rate of the actor-critic while adapting (the model's own by default).
-    behavior_lr: float | None
     action_noise: float = 0.02
     seeds: tuple[int, ...] = (0, 1, 2)
     curve_points: int = 12
 
 
 #: Ours, for a laptop CPU: the toy ``PointReach`` with its motor reversed. Departures from the
-#: paper, each needed to show the method within minutes: the debug model (presets.CPU) at a 10x
-#: higher learning rate (3e-4) and a world-model rate of 1e-4 instead of 4e-6; 1 minute of
-#: interaction (600 steps at 10 Hz) at a training ratio of 512 instead of 60 minutes at 2048.
+#: paper, each needed to show the method within minutes: the CPU model preset (``presets.CPU``:
+#: debug widths, learning rate 1e-3, ratio 256) for pre-training; adaptation keeps the paper's
+#: 10x lower world-model rate (1e-4) and noise, but runs 1 minute of interaction (600 steps at
+#: 10 Hz) at a training ratio of 512 instead of 60 minutes at 2048.
 QUICK = Protocol(
     tasks=("PointReach",),
-    model={**presets.CPU, "learning_rate": 3e-4, "learning_starts": 256},
+    model=dict(presets.CPU),
     pretrain_envs=1,
-    pretrain_steps=8000,
+    pretrain_steps=3000,
     minutes=1.0,
     train_ratio=512.0,
     world_model_lr=1e-4,
-    behavior_lr=3e-4,
 )
 
 #: The paper: size1m, 20 M pre-training steps at ratio 32 on 512 randomised worlds; 60 minutes
@@ -50,7 +48,6 @@ PAPER = Protocol(
     minutes=60.0,
     train_ratio=2048.0,
     world_model_lr=4e-6,
-    behavior_lr=None,
 )
 
 PROTOCOLS = {"quick": QUICK, "paper": PAPER}

@@ -18,15 +18,15 @@ import time
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-from adapt import SHIPPED, adapt, load_for_adaptation  # noqa: E402
-from pretrain import pretrain  # noqa: E402
-from protocol import PROTOCOLS  # noqa: E402
-from tasks import DEGRADATIONS, make_env  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+from adapt import SHIPPED, adapt, load_for_adaptation
+from pretrain import pretrain
+from protocol import PROTOCOLS
+from tasks import DEGRADATIONS, make_env
 
-from sb3_dreamer.evaluation import evaluate_progress  # noqa: E402
+from sb3_dreamer.evaluation import evaluate_progress
 
 
 def plot(path: pathlib.Path, task: str, episodes, references: dict[str, np.ndarray], minutes: float) -> None:
@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> None:
         print(f"pre-training on the nominal {task} for {protocol.pretrain_steps} steps ...")
         pretrain(protocol, task, protocol.pretrain_steps, protocol.pretrain_envs, args.seed,
                  device=args.device).save(checkpoint)
-    model, broken = load_for_adaptation(checkpoint, protocol, task, args.seed, args.device)
+    model, broken = load_for_adaptation(checkpoint, task, args.seed, args.device)
     nominal = make_env(task, broken=False, num_envs=1, seed=args.seed + 1000, randomize=False,
                        device=None if args.device == "auto" else args.device)
     scores = {"pre-trained, nominal robot": evaluate_progress(model, nominal, args.episodes),

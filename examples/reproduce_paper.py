@@ -20,15 +20,15 @@ import time
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-from adapt import SHIPPED, adapt, load_for_adaptation  # noqa: E402
-from pretrain import pretrain  # noqa: E402
-from protocol import PROTOCOLS, Protocol  # noqa: E402
-from tasks import DEGRADATIONS  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import torch
+from adapt import SHIPPED, adapt, load_for_adaptation
+from pretrain import pretrain
+from protocol import PROTOCOLS, Protocol
+from tasks import DEGRADATIONS
 
-from sb3_dreamer.evaluation import EpisodeScore, evaluate_progress, track_progress  # noqa: E402
+from sb3_dreamer.evaluation import EpisodeScore, evaluate_progress, track_progress
 
 AGENTS = ("zero-shot", "from scratch", "privileged", "reward-free")
 COLORS = {"zero-shot": "tab:red", "from scratch": "tab:gray", "privileged": "tab:blue", "reward-free": "tab:green"}
@@ -52,19 +52,19 @@ def run_seed(protocol: Protocol, task: str, checkpoint: pathlib.Path, seed: int,
         start = time.perf_counter()
         if agent == "from scratch":
             model = pretrain(protocol, task, scratch_steps, protocol.pretrain_envs, seed, broken=True, device=device)
-            _, env = load_for_adaptation(checkpoint, protocol, task, seed, device)
+            _, env = load_for_adaptation(checkpoint, task, seed, device)
             final = evaluate_progress(model, env, 20).mean()
             times = np.linspace(0.0, protocol.minutes, protocol.curve_points + 1)[1:]
             curves[agent] = (times, np.full_like(times, final))
         else:
-            model, env = load_for_adaptation(checkpoint, protocol, task, seed, device)
+            model, env = load_for_adaptation(checkpoint, task, seed, device)
             if agent == "zero-shot":
                 episodes = track_progress(model, env, protocol.minutes).episodes
             else:
                 episodes = adapt(model, env, protocol, agent).tracker.episodes
             curves[agent] = curve(episodes, protocol.minutes, protocol.curve_points)
-        print(f"  {task} seed {seed} {agent:<13} final {curves[agent][1][-1]:.3f}  ({time.perf_counter() - start:.0f} s)",
-              flush=True)
+        elapsed = time.perf_counter() - start
+        print(f"  {task} seed {seed} {agent:<13} final {curves[agent][1][-1]:.3f}  ({elapsed:.0f} s)", flush=True)
     return curves
 
 
@@ -124,8 +124,8 @@ def main(argv: list[str] | None = None) -> None:
             curves = run_seed(protocol, task, checkpoint, seed, args.agents, args.device,
                               args.scratch_steps or protocol.pretrain_steps)
             for agent, (times, progress) in curves.items():
-                rows += [dict(task=task, agent=agent, seed=seed, minutes=round(float(t), 4), progress=float(p))
-                         for t, p in zip(times, progress)]
+                rows += [{"task": task, "agent": agent, "seed": seed, "minutes": round(float(t), 4),
+                          "progress": float(p)} for t, p in zip(times, progress)]
     with open(out / "progress.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=["task", "agent", "seed", "minutes", "progress"])
         writer.writeheader()

@@ -7,6 +7,8 @@ with its failure mode.
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -22,7 +24,7 @@ class PointReach(gym.Env):
     ``"reversed_motor"`` failure flips its sign.
     """
 
-    metadata = {"render_modes": []}
+    metadata: ClassVar[dict] = {"render_modes": []}
     control_dt = 0.1
     episode_length = 20
 

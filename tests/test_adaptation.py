@@ -16,15 +16,19 @@ from examples.tasks import PointReach as TimedPointReach
 from examples.tasks import make_env
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.adaptation import FreezePolicy
-from sb3_dreamer.evaluation import ProgressCallback, ProgressTracker, evaluate_progress, track_progress
+from sb3_dreamer.evaluation import (
+    ProgressCallback,
+    ProgressTracker,
+    evaluate_progress,
+    track_progress,
+)
 from sb3_dreamer.world_model import WorldModel
-from tests.conftest import TEST_KWARGS
 from tests.toy_envs import PointReach
 
 EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
 CHECKPOINT = EXAMPLES / "checkpoints" / "PointReach.zip"
 #: Few enough steps for a quick test, enough for a dozen updates at one update per step.
-ADAPT = dict(steps=48, train_ratio=256.0, world_model_lr=1e-4)
+ADAPT = {"steps": 48, "train_ratio": 256.0, "world_model_lr": 1e-4}
 
 
 @pytest.fixture(scope="module")
@@ -189,8 +193,8 @@ def test_examples_have_help(script, monkeypatch, capsys):
 
 def test_shipped_checkpoint_reaches_and_fails_when_broken():
     """The examples start from this agent: good on the nominal robot, failing when its motor is
-    reversed. Measured: 0.879 +- 0.079 and 0.278 +- 0.140 over 30 episodes (standard errors 0.015
-    and 0.026), so the bounds sit more than 3 standard errors away."""
+    reversed. Measured: 0.918 +- 0.061 and 0.264 +- 0.140 over 30 episodes (standard errors 0.011
+    and 0.026), so the bounds sit more than 4 standard errors away."""
     scores = {}
     for broken in (False, True):
         env = make_env("PointReach", broken=broken, seed=1000)
