@@ -251,19 +251,8 @@ class DataParallelDreamerV3(DreamerV3):
     def _make_replay(self, n_envs: int, with_reward: bool = True) -> SequenceReplay:
         if self._world == 1:
             return super()._make_replay(n_envs, with_reward)
-        size = self.policy.model_size
-        return ShardedReplay(
-            capacity=max(self.buffer_size // self._world, n_envs * (self.batch_length + 1)),
-            n_envs=n_envs,
-            obs_dims=self.policy.obs_dims,
-            action_dim=self.policy.action_dim,
-            latent_dims=(size.deter, size.stoch * size.classes),
-            device=self.device,
-            with_reward=with_reward,
-            seed=self.seed,
-            world_size=self._world,
-            group=self._host,
-        )
+        return ShardedReplay(**self._replay_arguments(n_envs, with_reward, self.buffer_size // self._world),
+                             world_size=self._world, group=self._host)
 
     def _excluded_save_params(self) -> list[str]:
         return super()._excluded_save_params() + ["_rank", "_world", "_host"]

@@ -120,9 +120,13 @@ class DreamerV3(BaseAlgorithm):
         self._train_metrics: dict[str, torch.Tensor] = {}
 
     def _make_replay(self, n_envs: int, with_reward: bool = True) -> SequenceReplay:
+        return SequenceReplay(**self._replay_arguments(n_envs, with_reward, self.buffer_size))
+
+    def _replay_arguments(self, n_envs: int, with_reward: bool, capacity: int) -> dict[str, Any]:
+        """Constructor arguments of a replay for this model's spaces and latents."""
         size = self.policy.model_size
-        return SequenceReplay(
-            capacity=max(self.buffer_size, n_envs * (self.batch_length + 1)),
+        return dict(
+            capacity=max(capacity, n_envs * (self.batch_length + 1)),
             n_envs=n_envs,
             obs_dims=self.policy.obs_dims,
             action_dim=self.policy.action_dim,
