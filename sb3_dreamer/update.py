@@ -8,6 +8,7 @@ a CUDA graph and replayed afterwards, and its forward runs in bf16 autocast.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import torch
@@ -103,7 +104,9 @@ class DreamerUpdate:
 
     def _step(self, batch: dict[str, torch.Tensor]) -> tuple[Latent, dict[str, torch.Tensor]]:
         self.optimizer.zero_grad(set_to_none=True)
-        with torch.autocast(self.policy.device.type, dtype=torch.bfloat16, enabled=self.amp):
+        # Autocast's weight-cast cache would hold tensors from outside the graph's memory pool.
+        with torch.autocast(self.policy.device.type, dtype=torch.bfloat16, enabled=self.amp,
+                            cache_enabled=not self.cuda_graph):
             loss, post, metrics = dreamer_loss(self.policy, batch, self.scales)
         loss.backward()
         self._reduce_gradients()
@@ -137,9 +140,16 @@ class DreamerUpdate:
             torch.cuda.current_stream().wait_stream(stream)
             return out
         self._static_batch = {k: v.clone() for k, v in batch.items()}
-        self._graph = torch.cuda.CUDAGraph()
+        graph = torch.cuda.CUDAGraph()
         self.optimizer.zero_grad(set_to_none=True)
-        with torch.cuda.graph(self._graph):
-            self._static_out = self._step(self._static_batch)
+        try:
+            with torch.cuda.graph(graph):
+                self._static_out = self._step(self._static_batch)
+        except RuntimeError as error:
+            warnings.warn(f"CUDA-graph capture of the DreamerV3 update failed, so it runs eagerly from now on "
+                          f"(pass cuda_graph=False to skip the attempt): {error}", stacklevel=2)
+            self.cuda_graph = False
+            return self._step(batch)
+        self._graph = graph
         self._graph.replay()
         return self._static_out
