@@ -113,13 +113,15 @@ def lambda_return(
     All inputs are (N, T+1); ``lam`` may be a (N, T+1) tensor so that a truncated replay step
     bootstraps fully. Returns (N, T) for t = 0 .. T-1, with R_T = V_T.
     """
-    lam = torch.as_tensor(lam, dtype=reward.dtype, device=reward.device).expand_as(reward)
+    # A float lam stays a Python number: making it a device tensor would copy from the host,
+    # which CUDA-graph capture forbids.
+    lam_next = lam[:, 1:] if isinstance(lam, torch.Tensor) else torch.full_like(reward[:, 1:], lam)
     live = cont[:, 1:] * discount
-    interm = reward[:, 1:] + (1.0 - lam[:, 1:]) * live * bootstrap[:, 1:]
+    interm = reward[:, 1:] + (1.0 - lam_next) * live * bootstrap[:, 1:]
     ret = bootstrap[:, -1]
     rets = []
     for t in reversed(range(live.shape[1])):
-        ret = interm[:, t] + live[:, t] * lam[:, t + 1] * ret
+        ret = interm[:, t] + live[:, t] * lam_next[:, t] * ret
         rets.append(ret)
     return torch.stack(rets[::-1], 1)
 
