@@ -26,6 +26,7 @@ from gymnasium import spaces
 
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.update import LossScales, dreamer_loss
+from sb3_dreamer.world_model import Latent
 
 
 class _ShapeEnv(gym.Env):
@@ -63,27 +64,39 @@ def _sync(device: torch.device) -> None:
 
 
 def _time_split(model: DreamerV3, repeats: int) -> tuple[float, float]:
-    """Seconds per eager world-model step and per eager behaviour step (forward + backward)."""
+    """Seconds per eager world-model step and per eager behaviour step (forward + backward).
+
+    The world-model part is its loss alone; the behaviour part (imagination, actor, critic and
+    the replay value loss) is the full loss minus that.
+    """
     policy = model.policy
-    wm_only = LossScales(policy=0.0, value=0.0, repval=0.0)
     batch, _ = model.replay_buffer.sample(model.batch_size, model.batch_length + 1)
     amp = model._updater.amp
     device = model.device
+    size = policy.model_size
+    start = Latent(batch["deter"][:, 0], batch["stoch"][:, 0].reshape(model.batch_size, size.stoch, size.classes))
+    seq = {k: v[:, 1:] for k, v in batch.items() if k not in ("deter", "stoch", "action")}
 
-    def run(scales: LossScales) -> float:
+    def world_model_loss() -> torch.Tensor:
+        return policy.world_model.loss(seq, start, batch["action"][:, :-1], LossScales().world_model()).loss
+
+    def full_loss() -> torch.Tensor:
+        return dreamer_loss(policy, batch, LossScales())[0]
+
+    def run(loss_fn) -> float:
         _sync(device)
-        start = time.perf_counter()
+        begin = time.perf_counter()
         for _ in range(repeats):
             policy.optimizer.zero_grad(set_to_none=True)
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
-                loss, _, _ = dreamer_loss(policy, batch, scales)
+                loss = loss_fn()
             loss.backward()
         _sync(device)
-        return (time.perf_counter() - start) / repeats
+        return (time.perf_counter() - begin) / repeats
 
-    run(LossScales())
-    world = run(wm_only)
-    total = run(LossScales())
+    run(full_loss)
+    world = run(world_model_loss)
+    total = run(full_loss)
     return world, max(total - world, 0.0)
 
 
