@@ -253,8 +253,14 @@ class DreamerV3(BaseAlgorithm):
         train_ratio: float,
         action_noise: float = 0.0,
         store_reward: bool = True,
+        learning_starts: int | None = None,
     ) -> None:
-        """Collect and train in SB3's callback order until ``total_timesteps``."""
+        """Collect and train in SB3's callback order until ``total_timesteps``.
+
+        Training starts after ``learning_starts`` env steps (the model's own by default) and as
+        soon as the replay holds one full sequence.
+        """
+        learning_starts = self.learning_starts if learning_starts is None else learning_starts
         callback.on_training_start(locals(), globals())
         assert self.env is not None
         updates_per_env_step = train_ratio / (self.batch_size * self.batch_length)
@@ -270,7 +276,7 @@ class DreamerV3(BaseAlgorithm):
             self._episode_num += int(np.sum(dones))
             self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
             callback.on_rollout_end()
-            if self.num_timesteps >= self.learning_starts and replay.can_sample(self.batch_length + 1):
+            if self.num_timesteps >= learning_starts and replay.can_sample(self.batch_length + 1):
                 self._update_credit += self.env.num_envs * updates_per_env_step
                 steps = int(self._update_credit)
                 self._update_credit -= steps
@@ -361,6 +367,7 @@ class DreamerV3(BaseAlgorithm):
         optimizer = policy.make_optimizer(behavior_params, self.learning_rate)
         if world_params:
             optimizer.add_param_group({"params": world_params, "lr": world_model_lr})
+        self._carry_optimizer_state(optimizer)
         scales = LossScales.from_config(policy)
         scales = LossScales(**{**scales.__dict__, **{k: freeze.losses.get(k, 0.0) for k in scales.world_model()},
                                "repval": 0.0 if reward_free else scales.repval})
@@ -371,8 +378,9 @@ class DreamerV3(BaseAlgorithm):
         try:
             total, callback = self._setup_learn(per_world * venv.num_envs, callback, True, tb_log_name, progress_bar)
             self._reset_acting_state(venv.num_envs)
+            # The model is already trained, so updates start with the first full sequence.
             self._run_loop(total, callback, log_interval, replay, updater, train_ratio, action_noise,
-                           store_reward=not reward_free)
+                           store_reward=not reward_free, learning_starts=0)
         finally:
             policy.world_model.requires_grad_(True)
             self.env, self.n_envs, self.num_timesteps, self._episode_num, self._update_credit = saved
@@ -380,6 +388,19 @@ class DreamerV3(BaseAlgorithm):
             self._reset_acting_state(self.n_envs)
         self.adaptation_replay = replay
         return self
+
+    def _carry_optimizer_state(self, optimizer: torch.optim.Optimizer) -> None:
+        """Start ``optimizer`` from the pre-training moments of the parameters it holds.
+
+        A fresh LaProp would take sign-like first steps of full learning rate on every weight of a
+        converged network and re-run the warm-up; continuing the moments makes adaptation pick up
+        where pre-training stopped, only at the new learning rates.
+        """
+        pretrained = self.policy.optimizer.state
+        for group in optimizer.param_groups:
+            for param in group["params"]:
+                if param in pretrained:
+                    optimizer.state[param] = {k: v.clone() for k, v in pretrained[param].items()}
 
     def dump_logs(self) -> None:
         """Write rollout/*, time/* and train/* to SB3's logger."""
