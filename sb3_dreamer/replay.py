@@ -40,9 +40,11 @@ class SequenceReplay:
         self.stream_length = capacity // n_envs
         self.device = torch.device(device)
         self.with_reward = with_reward
-        self.obs_keys = list(obs_dims)
         shape = (n_envs, self.stream_length)
-        zeros = lambda *dims, dtype=torch.float32: torch.zeros(*shape, *dims, dtype=dtype, device=self.device)  # noqa: E731
+
+        def zeros(*dims: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+            return torch.zeros(*shape, *dims, dtype=dtype, device=self.device)
+
         self.data: dict[str, torch.Tensor] = {k: zeros(d) for k, d in obs_dims.items()}
         self.data["action"] = zeros(action_dim)
         if with_reward:
