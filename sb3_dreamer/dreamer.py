@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import pathlib
 import time
@@ -369,8 +370,8 @@ class DreamerV3(BaseAlgorithm):
             optimizer.add_param_group({"params": world_params, "lr": world_model_lr})
         self._carry_optimizer_state(optimizer)
         scales = LossScales.from_config(policy)
-        scales = LossScales(**{**scales.__dict__, **{k: freeze.losses.get(k, 0.0) for k in scales.world_model()},
-                               "repval": 0.0 if reward_free else scales.repval})
+        world_scales = {k: freeze.losses.get(k, 0.0) for k in scales.world_model()}
+        scales = dataclasses.replace(scales, **world_scales, repval=0.0 if reward_free else scales.repval)
         updater = DreamerUpdate(policy, optimizer, scales, cuda_graph=self.cuda_graph, amp=self.amp)
         replay = self._make_replay(venv.num_envs, with_reward=not reward_free)
         saved = (self.env, self.n_envs, self.num_timesteps, self._episode_num, self._update_credit)
