@@ -127,13 +127,18 @@ class DreamerPolicy(BasePolicy):
         out = {}
         for key, dim in self.obs_dims.items():
             value = np.asarray(obs[key], dtype=np.float32)
-            value = value.reshape(-1, dim) if value.size % dim == 0 else value
-            if value.ndim != 2 or value.shape[1] != dim:
-                raise ValueError(f"observation {key!r} has shape {np.shape(obs[key])}; expected (n_envs, {dim})")
+            shape = self._obs_shape(key)
+            if value.shape != shape and value.shape[1:] != shape:
+                raise ValueError(f"observation {key!r} has shape {value.shape}; expected {shape} or (n_envs, *{shape})")
+            value = value.reshape(-1, dim)
             if not np.isfinite(value).all():
                 raise ValueError(f"observation {key!r} contains NaN or inf")
             out[key] = torch.as_tensor(value, device=self.device)
         return out
+
+    def _obs_shape(self, key: str) -> tuple[int, ...]:
+        space = self.observation_space
+        return tuple(space[key].shape if isinstance(space, spaces.Dict) else space.shape)
 
     def _is_single(self, observation: np.ndarray | dict[str, np.ndarray]) -> bool:
         """Whether ``observation`` is one unbatched observation rather than one per env."""

@@ -227,3 +227,8 @@ def test_bad_hyper_parameters_are_refused():
         DreamerV3("MlpPolicy", PointReach(), config={"imag_lenght": 3})
     with pytest.raises(ValueError, match="unknown model size"):
         DreamerV3("MlpPolicy", PointReach(), size="size3m")
+
+
+def test_observation_of_the_wrong_shape_is_refused(trained_model):
+    with pytest.raises(ValueError, match="observation 'observation' has shape"):
+        trained_model.predict(np.zeros((2, 3), np.float32))  # size divisible by 2, shape still wrong
