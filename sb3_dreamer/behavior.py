@@ -20,7 +20,7 @@ from sb3_dreamer.distributions import (
 )
 from sb3_dreamer.nn import MLP, Linear
 from sb3_dreamer.presets import DreamerConfig, ModelSize
-from sb3_dreamer.world_model import Latent, RSSM, ContinueHead, TwoHotHead
+from sb3_dreamer.world_model import RSSM, ContinueHead, Latent, RecurrentStep, TwoHotHead
 
 
 class Actor(nn.Module):
@@ -139,6 +139,16 @@ class Behavior(nn.Module):
         self.slow_critic.requires_grad_(False)
         self.retnorm = ReturnNormalizer(config.retnorm_rate, config.retnorm_limit, config.retnorm_low,
                                         config.retnorm_high)
+        self.imagine_loop_step = self.imagine_step
+
+    def compile_loops(self, enabled: bool = True) -> None:
+        """Run :meth:`imagine`'s per-step function through ``torch.compile`` (see RSSM.compile_loops)."""
+        self.imagine_loop_step = torch.compile(self.imagine_step, dynamic=False) if enabled else self.imagine_step
+
+    def imagine_step(self, rssm: RSSM, state: Latent, step: RecurrentStep) -> tuple[torch.Tensor, Latent]:
+        """The actor's action in ``state`` and the prior state it leads to."""
+        action = self.actor.sample(state.features())
+        return action, rssm.imagine_step(state, action, step)
 
     @torch.no_grad()
     def imagine(self, rssm: RSSM, start: Latent, horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -148,10 +158,11 @@ class Behavior(nn.Module):
         runs without autograd. Returns features (N, H+1, F) and the action taken at each (N, H+1, A).
         """
         state = start.detach()
+        step = rssm.sequence_model.stepper()
         feats, actions = [state.features()], []
         for _ in range(horizon):
-            actions.append(self.actor.sample(feats[-1]))
-            state = rssm.imagine_step(state, actions[-1])
+            action, state = self.imagine_loop_step(rssm, state, step)
+            actions.append(action)
             feats.append(state.features())
         actions.append(self.actor.sample(feats[-1]))
         return torch.stack(feats, 1), torch.stack(actions, 1)

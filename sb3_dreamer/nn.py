@@ -22,6 +22,13 @@ def trunc_normal_fan_in_(weight: torch.Tensor, fan_in: int, scale: float = 1.0) 
     return nn.init.trunc_normal_(weight, 0.0, std, -2.0 * std, 2.0 * std)
 
 
+def rms_norm(x: torch.Tensor, scale: torch.Tensor, eps: float) -> torch.Tensor:
+    """Root-mean-square normalisation over the last axis in float32, times ``scale``, in x's dtype."""
+    if scale.shape == x.shape[-1:]:
+        return torch.nn.functional.rms_norm(x.float(), scale.shape, scale, eps).to(x.dtype)
+    return (torch.nn.functional.rms_norm(x.float(), x.shape[-1:], eps=eps) * scale).to(x.dtype)
+
+
 class RMSNorm(nn.Module):
     """Root-mean-square normalisation over the last axis with a learned scale."""
 
@@ -31,10 +38,7 @@ class RMSNorm(nn.Module):
         self.scale = nn.Parameter(torch.ones(dim))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        dtype = x.dtype
-        x = x.float()
-        x = x * torch.rsqrt(x.square().mean(-1, keepdim=True) + self.eps)
-        return (x * self.scale).to(dtype)
+        return rms_norm(x, self.scale, self.eps)
 
 
 class Linear(nn.Linear):
@@ -82,7 +86,12 @@ class BlockLinear(nn.Module):
         trunc_normal_fan_in_(self.weight, in_features // blocks)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        lead = x.shape[:-1]
-        x = x.reshape(-1, self.blocks, x.shape[-1] // self.blocks).transpose(0, 1)
-        y = torch.bmm(x, self.weight.to(x.dtype)).transpose(0, 1)
-        return y.reshape(*lead, -1) + self.bias.to(y.dtype)
+        return block_matmul(x, self.weight) + self.bias
+
+
+def block_matmul(x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """``x`` (..., g * i) times the block-diagonal matrix of ``weight`` (g, i, o): (..., g * o)."""
+    blocks = weight.shape[0]
+    lead = x.shape[:-1]
+    x = x.reshape(-1, blocks, x.shape[-1] // blocks).transpose(0, 1)
+    return torch.bmm(x, weight).transpose(0, 1).reshape(*lead, -1)

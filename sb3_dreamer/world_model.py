@@ -26,7 +26,7 @@ from sb3_dreamer.distributions import (
     twohot_mean,
     unimix_logits,
 )
-from sb3_dreamer.nn import MLP, BlockLinear, Linear, NormLinear, RMSNorm
+from sb3_dreamer.nn import MLP, BlockLinear, Linear, NormLinear, RMSNorm, block_matmul, rms_norm
 from sb3_dreamer.presets import DreamerConfig, ModelSize
 
 
@@ -46,7 +46,17 @@ class Latent:
 
 
 class SequenceModel(nn.Module):
-    """h_t = f(h_{t-1}, z_{t-1}, a_{t-1}): the 2025 block GRU with separate input projections."""
+    """h_t = f(h_{t-1}, z_{t-1}, a_{t-1}): the 2025 block GRU with separate input projections.
+
+    The parameters keep the recipe's layout (three input NormLinears, two block-diagonal layers);
+    :meth:`stepper` assembles them once into a few dense matrices, so that a loop over time runs
+    a handful of kernels per step: small models are launch-bound, on GPU and CPU alike.
+    """
+
+    #: Dense entries up to which a block-diagonal layer runs as one dense matmul, per device
+    #: type: on CUDA up to size12m, where launches cost more than the 8x FLOPs; on CPU only for
+    #: tiny widths, since there size1m's imagination is FLOP-bound.
+    DENSE_LIMIT = {"cuda": 1 << 24, "cpu": 1 << 16}
 
     def __init__(self, size: ModelSize, action_dim: int) -> None:
         super().__init__()
@@ -60,21 +70,80 @@ class SequenceModel(nn.Module):
         self.hidden_norm = RMSNorm(size.deter)
         self.gates = BlockLinear(size.deter, 3 * size.deter, size.blocks)
 
+    @staticmethod
+    def squash_action(action: torch.Tensor) -> torch.Tensor:
+        """Actions beyond unit magnitude are scaled back onto it (the recipe's input bound)."""
+        return action / torch.clamp(action.abs(), min=1.0).detach()
+
     def forward(self, deter: torch.Tensor, stoch: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        g = self.blocks
-        action = action / torch.clamp(action.abs(), min=1.0).detach()
-        inputs = torch.cat([self.deter_in(deter), self.stoch_in(stoch.flatten(-2)), self.action_in(action)], -1)
+        """One step; loops over time should build a :meth:`stepper` once instead."""
+        return self.stepper()(deter, stoch.flatten(-2), self.squash_action(action))
+
+    def stepper(self) -> "RecurrentStep":
+        """The step with its weights assembled for the current parameters (and autocast dtype)."""
+        return RecurrentStep(self)
+
+
+class RecurrentStep:
+    """:class:`SequenceModel`'s step over assembled weights; build one per pass over a sequence.
+
+    The three input projections become one block-diagonal matmul with a grouped RMSNorm. The
+    hidden layer's per-block input ``[deter_i, inputs]`` splits into the blocks' deter weights
+    and their shared input weights, one dense matrix; small enough block-diagonal weights
+    become dense matrices too (``SequenceModel.DENSE_LIMIT``). Gradients reach the recipe's
+    parameters through the assembly. Under autocast the weights are cast here, once.
+    """
+
+    def __init__(self, model: SequenceModel) -> None:
+        device = model.hidden.weight.device.type
+        self.dtype = torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else None
+        projections = (model.deter_in, model.stoch_in, model.action_in)
+        self.in_weight = self._cast(torch.block_diag(*(p[0].weight.t() for p in projections)))
+        self.in_bias = self._cast(torch.cat([p[0].bias for p in projections]))
+        self.in_scale = torch.stack([p[1].scale for p in projections])
+        self.in_eps = model.deter_in[1].eps
+        per_block = model.deter // model.blocks
+        hidden = model.hidden.weight  # (blocks, per_block + 3 * hidden, per_block)
+        limit = SequenceModel.DENSE_LIMIT.get(device, 0)
+        self.dense = 3 * model.deter * model.deter <= limit
+        deter_weight = hidden[:, :per_block]
+        shared = hidden[:, per_block:].transpose(0, 1).reshape(-1, model.deter)
+        if self.dense:
+            self.hidden_weight = self._cast(torch.cat([torch.block_diag(*deter_weight.unbind(0)), shared]))
+            self.gates_weight = self._cast(torch.block_diag(*model.gates.weight.unbind(0)))
+        else:
+            self.hidden_weight, self.shared_weight = self._cast(deter_weight), self._cast(shared)
+            self.gates_weight = self._cast(model.gates.weight)
+        self.hidden_bias = self._cast(model.hidden.bias)
+        self.gates_bias = self._cast(model.gates.bias)
+        self.hidden_norm = model.hidden_norm
+        self.blocks = model.blocks
+
+    def _cast(self, weight: torch.Tensor) -> torch.Tensor:
+        return weight if self.dtype is None else weight.to(self.dtype)
+
+    def __call__(self, deter: torch.Tensor, stoch: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Next deter from ``deter`` (..., D), flat ``stoch`` (..., S*C) and a squashed ``action``."""
         lead = deter.shape[:-1]
-        per_block = torch.cat(
-            [deter.reshape(*lead, g, -1), inputs.unsqueeze(-2).expand(*lead, g, inputs.shape[-1])], -1
-        )
-        x = nn.functional.silu(self.hidden_norm(self.hidden(per_block.reshape(*lead, -1))))
-        gates = self.gates(x).reshape(*lead, g, 3, -1)
+        flat = deter.reshape(-1, deter.shape[-1])
+        x = torch.cat([flat, stoch.reshape(flat.shape[0], -1), action.reshape(flat.shape[0], -1)], -1)
+        x = torch.addmm(self.in_bias, x, self.in_weight)
+        x = nn.functional.silu(rms_norm(x.unflatten(-1, self.in_scale.shape), self.in_scale, self.in_eps).flatten(-2))
+        flat_in = flat.to(x.dtype)
+        if self.dense:
+            x = torch.addmm(self.hidden_bias, torch.cat([flat_in, x], -1), self.hidden_weight)
+        else:
+            x = block_matmul(flat_in, self.hidden_weight) + torch.addmm(self.hidden_bias, x, self.shared_weight)
+        x = nn.functional.silu(self.hidden_norm(x))
+        if self.dense:
+            gates = torch.addmm(self.gates_bias, x, self.gates_weight)
+        else:
+            gates = block_matmul(x, self.gates_weight) + self.gates_bias
+        gates = gates.reshape(*lead, self.blocks, 3, -1)
         reset, cand, update = (gates[..., i, :].reshape(*lead, -1) for i in range(3))
-        reset = torch.sigmoid(reset)
-        cand = torch.tanh(reset * cand)
+        cand = torch.tanh(torch.sigmoid(reset) * cand)
         update = torch.sigmoid(update - 1.0)
-        return update * cand + (1.0 - update) * deter
+        return torch.lerp(deter, cand.to(deter.dtype), update.to(deter.dtype))
 
 
 class LatentHead(nn.Module):
@@ -100,6 +169,12 @@ class RSSM(nn.Module):
         self.sequence_model = SequenceModel(size, action_dim)
         self.dynamics_predictor = LatentHead(size.deter, size, layers=2)
         self.posterior = LatentHead(size.deter + token_dim, size, layers=1)
+        self.observe_loop_step = self.observe_step
+
+    def compile_loops(self, enabled: bool = True) -> None:
+        """Run :meth:`observe`'s per-step function through ``torch.compile`` (or back to eager),
+        which fuses its few dozen small kernels into a handful: the loop over time is launch-bound."""
+        self.observe_loop_step = torch.compile(self.observe_step, dynamic=False) if enabled else self.observe_step
 
     def initial(self, batch: int, device: torch.device, dtype: torch.dtype = torch.float32) -> Latent:
         return Latent(
@@ -111,11 +186,23 @@ class RSSM(nn.Module):
         return unimix_logits(logits, self.unimix)
 
     def observe_step(
-        self, state: Latent, prev_action: torch.Tensor, tokens: torch.Tensor, is_first: torch.Tensor, sample: bool = True
+        self,
+        state: Latent,
+        prev_action: torch.Tensor,
+        tokens: torch.Tensor,
+        is_first: torch.Tensor,
+        sample: bool = True,
+        step: RecurrentStep | None = None,
     ) -> tuple[Latent, torch.Tensor]:
-        """One posterior step; ``is_first`` rows start from the zero state and zero action."""
+        """One posterior step; ``is_first`` rows start from the zero state and zero action.
+
+        ``step`` is a :meth:`SequenceModel.stepper` built once for a loop over time, which then
+        passes actions already squashed; without it the step is built here.
+        """
+        if step is None:
+            step, prev_action = self.sequence_model.stepper(), self.sequence_model.squash_action(prev_action)
         keep = (~is_first).to(tokens.dtype).unsqueeze(-1)
-        deter = self.sequence_model(state.deter * keep, state.stoch * keep.unsqueeze(-1), prev_action * keep)
+        deter = step(state.deter * keep, state.stoch.flatten(-2) * keep, prev_action * keep)
         logits = self.posterior(torch.cat([deter, tokens], -1))
         log_probs = self.log_probs(logits)
         stoch = sample_onehot(log_probs) if sample else mode_onehot(log_probs)
@@ -125,17 +212,23 @@ class RSSM(nn.Module):
         self, state: Latent, prev_actions: torch.Tensor, tokens: torch.Tensor, is_first: torch.Tensor
     ) -> tuple[Latent, torch.Tensor]:
         """Posterior states and logits over (B, T) sequences."""
+        step = self.sequence_model.stepper()
+        prev_actions = self.sequence_model.squash_action(prev_actions)
         deters, stochs, logits = [], [], []
         for t in range(tokens.shape[1]):
-            state, logit = self.observe_step(state, prev_actions[:, t], tokens[:, t], is_first[:, t])
+            state, logit = self.observe_loop_step(state, prev_actions[:, t], tokens[:, t], is_first[:, t], step=step)
             deters.append(state.deter)
             stochs.append(state.stoch)
             logits.append(logit)
         return Latent(torch.stack(deters, 1), torch.stack(stochs, 1)), torch.stack(logits, 1)
 
-    def imagine_step(self, state: Latent, action: torch.Tensor) -> Latent:
-        """One prior step: advance the sequence model and sample z from the dynamics predictor."""
-        deter = self.sequence_model(state.deter, state.stoch, action)
+    def imagine_step(self, state: Latent, action: torch.Tensor, step: RecurrentStep | None = None) -> Latent:
+        """One prior step: advance the sequence model and sample z from the dynamics predictor.
+
+        ``step`` as in :meth:`observe_step`; actions are squashed here either way.
+        """
+        step = step or self.sequence_model.stepper()
+        deter = step(state.deter, state.stoch.flatten(-2), self.sequence_model.squash_action(action))
         stoch = sample_onehot(self.log_probs(self.dynamics_predictor(deter)))
         return Latent(deter, stoch.to(deter.dtype))
 

@@ -1,0 +1,46 @@
+"""The RSSM's assembled recurrent step against the recipe's per-block formula."""
+
+import pytest
+import torch
+from torch import nn
+
+from sb3_dreamer.presets import SIZES
+from sb3_dreamer.world_model import SequenceModel
+
+
+def recipe_step(model: SequenceModel, deter, stoch, action):
+    """The 2025 block GRU written out per block, as in the official ``rssm.py``."""
+    g = model.blocks
+    action = action / torch.clamp(action.abs(), min=1.0)
+    inputs = torch.cat([model.deter_in(deter), model.stoch_in(stoch.flatten(-2)), model.action_in(action)], -1)
+    blocks = [torch.cat([d, inputs], -1) for d in deter.chunk(g, -1)]
+    hidden = torch.cat([x @ w for x, w in zip(blocks, model.hidden.weight.unbind(0))], -1) + model.hidden.bias
+    x = nn.functional.silu(model.hidden_norm(hidden))
+    gates = torch.cat([c @ w for c, w in zip(x.chunk(g, -1), model.gates.weight.unbind(0))], -1) + model.gates.bias
+    reset, cand, update = gates.reshape(-1, g, 3, model.deter // g).unbind(2)
+    reset, cand, update = (t.reshape(-1, model.deter) for t in (reset, cand, update))
+    cand = torch.tanh(torch.sigmoid(reset) * cand)
+    update = torch.sigmoid(update - 1.0)
+    return update * cand + (1.0 - update) * deter
+
+
+@pytest.mark.parametrize("dense", [True, False])
+def test_assembled_step_matches_the_per_block_recipe(dense, monkeypatch):
+    if not dense:
+        monkeypatch.setattr(SequenceModel, "DENSE_LIMIT", {})
+    torch.manual_seed(0)
+    size = SIZES["debug"]
+    model = SequenceModel(size, action_dim=3)
+    for p in model.parameters():  # away from the init's zero biases and unit scales
+        p.data.add_(0.1 * torch.randn_like(p))
+    deter = torch.randn(5, size.deter)
+    stoch = nn.functional.one_hot(torch.randint(0, size.classes, (5, size.stoch)), size.classes).float()
+    action = 2.0 * torch.randn(5, 3)
+    ours = model(deter, stoch, action)
+    torch.testing.assert_close(ours, recipe_step(model, deter, stoch, action), rtol=1e-5, atol=1e-5)
+    ours.square().sum().backward()
+    grads = [p.grad.clone() for p in model.parameters()]
+    model.zero_grad()
+    recipe_step(model, deter, stoch, action).square().sum().backward()
+    for ours_grad, p in zip(grads, model.parameters()):
+        torch.testing.assert_close(ours_grad, p.grad, rtol=1e-4, atol=1e-5)
