@@ -115,6 +115,7 @@ def agent_benchmark(args: argparse.Namespace) -> None:
         config={"imag_last": args.imag_last} if args.imag_last else None,
         cuda_graph=False if args.no_cuda_graph else None,
         amp=False if args.no_amp else None,
+        compile=False if args.no_compile else None,
         device=device,
         seed=0,
     )
@@ -130,10 +131,11 @@ def agent_benchmark(args: argparse.Namespace) -> None:
     hardware = torch.cuda.get_device_name(device) if device.type == "cuda" else f"{platform.processor() or 'cpu'} ({torch.get_num_threads()} threads)"
     mode = "cuda-graph" if model._updater.cuda_graph else "eager"
     mode += "+bf16" if model._updater.amp else "+fp32"
+    mode += "+compile" if model._updater.compile else ""
     print(f"hardware: {hardware}; torch {torch.__version__}")
-    print(f"{'size':>8} {'params':>9} {'batch':>7} {'mode':>15} {'ms/update':>10} {'updates/s':>10} "
+    print(f"{'size':>8} {'params':>9} {'batch':>7} {'mode':>24} {'ms/update':>10} {'updates/s':>10} "
           f"{'replayed steps/s':>17} {'world model ms':>15} {'behaviour ms':>13}")
-    print(f"{args.size:>8} {params / 1e6:>8.2f}M {args.batch_size:>3}x{args.batch_length:<3} {mode:>15} "
+    print(f"{args.size:>8} {params / 1e6:>8.2f}M {args.batch_size:>3}x{args.batch_length:<3} {mode:>24} "
           f"{seconds * 1e3:>10.2f} {1 / seconds:>10.1f} {args.batch_size * args.batch_length / seconds:>17.0f} "
           f"{world * 1e3:>15.2f} {behaviour * 1e3:>13.2f}")
 
@@ -151,6 +153,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--warmup", type=int, default=5, help="updates before timing (graph capture included)")
     parser.add_argument("--no-cuda-graph", action="store_true")
     parser.add_argument("--no-amp", action="store_true")
+    parser.add_argument("--no-compile", action="store_true", help="eager loops instead of torch.compile")
     parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads on CPU")
     return parser.parse_args(argv)
 

@@ -44,6 +44,8 @@ class DreamerV3(BaseAlgorithm):
     :param config: overrides of :class:`~sb3_dreamer.presets.DreamerConfig` hyper-parameters.
     :param cuda_graph: capture the update in a CUDA graph (default: on when the device is CUDA).
     :param amp: bf16 autocast in the update (default: on when the device is CUDA).
+    :param compile: ``torch.compile`` the per-step functions of the update's loops over time
+        (default: on when the device is CUDA; the first update then takes a minute or so).
     """
 
     policy_aliases = {"MlpPolicy": MlpPolicy, "MultiInputPolicy": MultiInputPolicy}
@@ -63,6 +65,7 @@ class DreamerV3(BaseAlgorithm):
         config: dict[str, Any] | None = None,
         cuda_graph: bool | None = None,
         amp: bool | None = None,
+        compile: bool | None = None,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -98,6 +101,7 @@ class DreamerV3(BaseAlgorithm):
         self.dreamer_config = DreamerConfig().updated(**(config or {}))
         self.cuda_graph = cuda_graph
         self.amp = amp
+        self.compile = compile
         if _init_setup_model:
             self._setup_model()
 
@@ -115,7 +119,7 @@ class DreamerV3(BaseAlgorithm):
         ).to(self.device)
         self.replay_buffer = self._make_replay(self.n_envs)
         self._updater = DreamerUpdate(self.policy, self.policy.optimizer, LossScales.from_config(self.policy),
-                                      cuda_graph=self.cuda_graph, amp=self.amp)
+                                      cuda_graph=self.cuda_graph, amp=self.amp, compile=self.compile)
         self._reset_acting_state(self.n_envs)
         self._update_credit = 0.0
         self._train_metrics: dict[str, torch.Tensor] = {}
@@ -372,7 +376,7 @@ class DreamerV3(BaseAlgorithm):
         scales = LossScales.from_config(policy)
         world_scales = {k: freeze.losses.get(k, 0.0) for k in scales.world_model()}
         scales = dataclasses.replace(scales, **world_scales, repval=0.0 if reward_free else scales.repval)
-        updater = DreamerUpdate(policy, optimizer, scales, cuda_graph=self.cuda_graph, amp=self.amp)
+        updater = DreamerUpdate(policy, optimizer, scales, cuda_graph=self.cuda_graph, amp=self.amp, compile=self.compile)
         replay = self._make_replay(venv.num_envs, with_reward=not reward_free)
         saved = (self.env, self.n_envs, self.num_timesteps, self._episode_num, self._update_credit)
         self.env, self.n_envs, self._last_obs, self._update_credit = venv, venv.num_envs, None, 0.0

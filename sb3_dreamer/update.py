@@ -3,7 +3,8 @@
 :class:`DreamerUpdate` computes every loss of the recipe on a replayed batch of shape
 (B, T + 1) (one step of replay context, then T trained steps), back-propagates, steps LaProp and
 the slow critic. The step has static shapes and no host syncs, so on CUDA it is captured once in
-a CUDA graph and replayed afterwards, and its forward runs in bf16 autocast.
+a CUDA graph and replayed afterwards, its forward runs in bf16 autocast, and the per-step functions
+of its two loops over time (posterior and imagination) go through ``torch.compile``.
 """
 
 from __future__ import annotations
@@ -88,6 +89,7 @@ class DreamerUpdate:
         scales: LossScales,
         cuda_graph: bool | None = None,
         amp: bool | None = None,
+        compile: bool | None = None,
     ) -> None:
         on_cuda = policy.device.type == "cuda"
         self.policy = policy
@@ -95,8 +97,10 @@ class DreamerUpdate:
         self.scales = scales
         self.cuda_graph = on_cuda if cuda_graph is None else cuda_graph
         self.amp = on_cuda if amp is None else amp
+        self.compile = on_cuda if compile is None else compile
         if self.cuda_graph and not on_cuda:
             raise ValueError("cuda_graph=True needs the policy on a CUDA device")
+        self._compile_loops(self.compile)
         self._calls = 0
         self._graph: torch.cuda.CUDAGraph | None = None
         self._static_batch: dict[str, torch.Tensor] | None = None
@@ -114,6 +118,23 @@ class DreamerUpdate:
         self.policy.behavior.update_slow_critic()
         return post, self._reduce_metrics(metrics)
 
+    def _compile_loops(self, enabled: bool) -> None:
+        self.policy.world_model.rssm.compile_loops(enabled)
+        self.policy.behavior.compile_loops(enabled)
+
+    def _first_step(self, batch: dict[str, torch.Tensor]) -> tuple[Latent, dict[str, torch.Tensor]]:
+        """The first step, which compiles the loops; a failed compile falls back to eager loops."""
+        try:
+            return self._step(batch)
+        except Exception as error:  # torch.compile raises its backends' errors, of many types
+            if not self.compile:
+                raise
+            warnings.warn(f"torch.compile of the DreamerV3 loops failed, so they run eagerly "
+                          f"(pass compile=False to skip the attempt): {error}", stacklevel=3)
+            self.compile = False
+            self._compile_loops(False)
+            return self._step(batch)
+
     def _reduce_gradients(self) -> None:
         """Hook between backward and the optimiser step; data-parallel training averages here."""
 
@@ -121,24 +142,31 @@ class DreamerUpdate:
         """Hook on the step's metrics; data-parallel training averages them over ranks."""
         return metrics
 
+    @staticmethod
+    def _on_side_stream(step, batch: dict[str, torch.Tensor]) -> tuple[Latent, dict[str, torch.Tensor]]:
+        """An eager step on a side stream, as CUDA-graph capture wants for its warm-up."""
+        stream = torch.cuda.Stream()
+        stream.wait_stream(torch.cuda.current_stream())
+        with torch.cuda.stream(stream):
+            out = step(batch)
+        torch.cuda.current_stream().wait_stream(stream)
+        return out
+
     def __call__(self, batch: dict[str, torch.Tensor]) -> tuple[Latent, dict[str, torch.Tensor]]:
         """One update on ``batch``; returns the posterior latents (for replay) and metrics."""
         self.policy.set_training_mode(True)
+        self._calls += 1
+        if self._calls == 1:
+            return self._first_step(batch) if not self.cuda_graph else self._on_side_stream(self._first_step, batch)
         if not self.cuda_graph:
             return self._step(batch)
-        self._calls += 1
         if self._graph is not None:
             for key, value in batch.items():
                 self._static_batch[key].copy_(value)
             self._graph.replay()
             return self._static_out
         if self._calls <= _GRAPH_WARMUP:
-            stream = torch.cuda.Stream()
-            stream.wait_stream(torch.cuda.current_stream())
-            with torch.cuda.stream(stream):
-                out = self._step(batch)
-            torch.cuda.current_stream().wait_stream(stream)
-            return out
+            return self._on_side_stream(self._step, batch)
         self._static_batch = {k: v.clone() for k, v in batch.items()}
         graph = torch.cuda.CUDAGraph()
         self.optimizer.zero_grad(set_to_none=True)
