@@ -22,14 +22,23 @@ class PointReach(gym.Env):
     episode's progress is about 0.9 for a good policy, 0.63 for standing still and under 0.3 for
     one that drives away. ``gain`` is how far a full action moves the point per step; the
     ``"reversed_motor"`` failure flips its sign.
+
+    With ``randomize`` (pre-training, like the Newton tasks' domain randomisation) each episode
+    starts the point at U(-2, 2) and scales the gain by U(2/3, 4/3), and each step pushes the
+    point by U(-0.5, 0.5) with probability 0.2. Without pushes a world model predicts every state
+    from the actions alone and learns to ignore the observations, so its posterior would not
+    notice a failure; without the random starts its reward head never sees the far ends of the
+    line, and a reward-free agent that reaches them there believes it is doing well.
     """
 
     metadata: ClassVar[dict] = {"render_modes": []}
     control_dt = 0.1
     episode_length = 20
 
-    def __init__(self, gain: float = 0.3) -> None:
+    def __init__(self, gain: float = 0.3, randomize: bool = False) -> None:
+        self.nominal_gain = gain
         self.gain = gain
+        self.randomize = randomize
         self.observation_space = spaces.Box(-2.0, 2.0, (2,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
 
@@ -40,13 +49,18 @@ class PointReach(gym.Env):
         super().reset(seed=seed)
         self.x, self.t = 0.0, 0
         self.target = float(self.np_random.uniform(-1.0, 1.0))
+        if self.randomize:
+            self.x = float(self.np_random.uniform(-2.0, 2.0))
+        scale = self.np_random.uniform(2.0 / 3.0, 4.0 / 3.0) if self.randomize else 1.0
+        self.gain = self.nominal_gain * scale
         return self._obs(), {}
 
     def step(self, action):
         action = float(np.asarray(action).reshape(-1)[0])
         if not np.isfinite(action):
             raise ValueError(f"action must be finite, got {action}")
-        self.x = float(np.clip(self.x + self.gain * np.clip(action, -1.0, 1.0), -2.0, 2.0))
+        push = self.np_random.uniform(-0.5, 0.5) if self.randomize and self.np_random.random() < 0.2 else 0.0
+        self.x = float(np.clip(self.x + self.gain * np.clip(action, -1.0, 1.0) + push, -2.0, 2.0))
         self.t += 1
         distance = abs(self.x - self.target)
         return self._obs(), -distance, False, self.t >= self.episode_length, {"progress": float(np.exp(-distance))}
@@ -65,14 +79,14 @@ def make_env(task: str, broken: bool, num_envs: int = 1, seed: int | None = None
              randomize: bool = True, device: str | None = None) -> VecEnv:
     """``num_envs`` worlds of ``task``, with its failure mode when ``broken``.
 
-    Newton tasks are randomised (pre-training) unless ``randomize`` is False; the paper adapts on
+    Tasks are randomised (pre-training) unless ``randomize`` is False; the paper adapts on
     one nominal-physics world, so examples pass ``randomize=False`` with ``broken=True``.
     """
     if task not in DEGRADATIONS:
         raise ValueError(f"unknown task {task!r}; choose one of {sorted(DEGRADATIONS)}")
     if task == "PointReach":
         gain = -0.3 if broken else 0.3
-        env = DummyVecEnv([lambda: PointReach(gain)] * num_envs)
+        env = DummyVecEnv([lambda: PointReach(gain, randomize)] * num_envs)
         env.seed(seed)
         return env
     from newton_tasks import make_vec_env

@@ -193,10 +193,10 @@ def test_examples_have_help(script, monkeypatch, capsys):
 
 def test_shipped_checkpoint_reaches_and_fails_when_broken():
     """The examples start from this agent: good on the nominal robot, failing when its motor is
-    reversed. Measured: 0.918 +- 0.061 and 0.264 +- 0.140 over 30 episodes (standard errors 0.011
-    and 0.026), so the bounds sit more than 4 standard errors away."""
+    reversed. Measured: 0.803 +- 0.110 and 0.149 +- 0.049 over 30 episodes (standard errors 0.020
+    and 0.009), so the bounds sit 5 or more standard errors away."""
     scores = {}
     for broken in (False, True):
-        env = make_env("PointReach", broken=broken, seed=1000)
+        env = make_env("PointReach", broken=broken, seed=1000, randomize=False)
         scores[broken] = evaluate_progress(DreamerV3.load(CHECKPOINT, env=env), env, 30).mean()
-    assert scores[False] > 0.8 and scores[True] < 0.4, scores
+    assert scores[False] > 0.7 and scores[True] < 0.3, scores
