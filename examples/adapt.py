@@ -36,13 +36,17 @@ def load_for_adaptation(checkpoint: pathlib.Path, task: str, seed: int,
 
 
 def adapt(model: DreamerV3, env, protocol: Protocol, mode: str, minutes: float | None = None,
-          progress_bar: bool = False) -> ProgressCallback:
-    """Run ``mode`` adaptation for ``minutes`` of interaction; returns the progress it recorded."""
+          progress_bar: bool = False, freeze: str | None = None) -> ProgressCallback:
+    """Run ``mode`` adaptation for ``minutes`` of interaction; returns the progress it recorded.
+
+    ``freeze`` defaults to the protocol's for reward-free adaptation and ``"all"`` for privileged.
+    """
     if mode not in MODES:
         raise ValueError(f"unknown adaptation mode {mode!r}; choose one of {MODES}")
     method = model.reward_free_adapt if mode == "reward-free" else model.adapt
+    freeze = freeze or (protocol.freeze if mode == "reward-free" else "all")
     progress = ProgressCallback()
-    method(env, minutes=minutes or protocol.minutes, train_ratio=protocol.train_ratio,
+    method(env, minutes=minutes or protocol.minutes, train_ratio=protocol.train_ratio, freeze=freeze,
            world_model_lr=protocol.world_model_lr, action_noise=protocol.action_noise, callback=progress,
            progress_bar=progress_bar)
     return progress
@@ -56,6 +60,7 @@ def main(argv: list[str] | None = None) -> None:
                         help="pre-trained agent (default: the shipped PointReach one)")
     parser.add_argument("--mode", choices=MODES, default="reward-free")
     parser.add_argument("--minutes", type=float, help="interaction time (default: the preset's)")
+    parser.add_argument("--freeze", help="FreezePolicy preset (default: the preset's for reward-free, all for privileged)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes before and after")
     parser.add_argument("--device", default="auto", help="torch device of the agent: auto, cpu, cuda")
@@ -70,7 +75,7 @@ def main(argv: list[str] | None = None) -> None:
     model, env = load_for_adaptation(args.checkpoint, task, args.seed, args.device)
     before = evaluate_progress(model, env, args.episodes)
     start = time.perf_counter()
-    progress = adapt(model, env, protocol, args.mode, args.minutes, args.progress_bar)
+    progress = adapt(model, env, protocol, args.mode, args.minutes, args.progress_bar, args.freeze)
     elapsed = time.perf_counter() - start
     after = evaluate_progress(model, env, args.episodes)
     minutes = args.minutes or protocol.minutes

@@ -18,16 +18,22 @@ class Protocol:
     minutes: float
     train_ratio: float
     world_model_lr: float
+    freeze: str = "dynamics"
     action_noise: float = 0.02
     seeds: tuple[int, ...] = (0, 1, 2)
     curve_points: int = 12
 
 
-#: Ours, for a laptop CPU: the toy ``PointReach`` with its motor reversed. Departures from the
-#: paper, each needed to show the method within minutes: the CPU model preset (``presets.CPU``:
-#: debug widths, learning rate 1e-3, ratio 256) for pre-training; adaptation keeps the paper's
-#: 10x lower world-model rate (1e-4) and noise, but runs 1 minute of interaction (600 steps at
-#: 10 Hz) at a training ratio of 512 instead of 60 minutes at 2048.
+#: Ours, for a laptop CPU: the toy ``PointReach`` with its motor reversed, pre-trained on its
+#: randomised worlds. Departures from the paper, each needed to show the method within minutes:
+#: the CPU model preset (``presets.CPU``: debug widths, learning rate 1e-3, ratio 256) for
+#: pre-training; adaptation runs 1 minute of interaction (600 steps at 10 Hz) at a training ratio
+#: of 512 instead of 60 minutes at 2048, with the world model at the pre-training rate (1e-3:
+#: 1.2 K updates leave no room for the paper's 10x lower rate), and reward-free adaptation uses
+#: the ``anchored`` freeze policy: the paper's ``dynamics`` plus the reconstruction loss through
+#: the frozen decoder. With the KL alone the debug model's state drifts where its frozen heads
+#: misread it, and two of three seeds end up pushing into the wall (README, "Reward-free
+#: adaptation on the toy").
 QUICK = Protocol(
     tasks=("PointReach",),
     model=dict(presets.CPU),
@@ -35,7 +41,8 @@ QUICK = Protocol(
     pretrain_steps=3000,
     minutes=1.0,
     train_ratio=512.0,
-    world_model_lr=1e-4,
+    world_model_lr=1e-3,
+    freeze="anchored",
 )
 
 #: The paper: size1m, 20 M pre-training steps at ratio 32 on 512 randomised worlds; 60 minutes

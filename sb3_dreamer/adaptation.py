@@ -51,10 +51,16 @@ class FreezePolicy:
 
     @classmethod
     def preset(cls, name: str) -> "FreezePolicy":
-        """``"dynamics"`` (the paper), ``"dynamics+continue"`` or ``"all"``."""
+        """``"dynamics"`` (the paper), ``"anchored"``, ``"dynamics+continue"`` or ``"all"``.
+
+        ``"anchored"`` (ours) trains the paper's parts on the KL plus the reconstruction loss
+        through the frozen decoder. It needs no reward; it keeps the sequence model's state
+        readable by the frozen heads, which the KL alone lets drift (see the README).
+        """
         dynamics = ("rssm.sequence_model", "rssm.dynamics_predictor")
         presets = {
             "dynamics": cls(dynamics, KL_LOSSES),
+            "anchored": cls(dynamics, {**KL_LOSSES, "rec": 1.0}),
             "dynamics+continue": cls(dynamics + ("continue_head",), {**KL_LOSSES, "con": 1.0}),
             "all": cls(WorldModel.PARTS, {**KL_LOSSES, "rec": 1.0, "rew": 1.0, "con": 1.0}),
         }

@@ -1,0 +1,54 @@
+"""The method works, asserted by score: on PointReach with its motor reversed, reward-free
+adaptation of the shipped checkpoint under the quick protocol lifts progress well above the
+zero-shot agent over several seeds, and the privileged baseline does at least as well."""
+
+from __future__ import annotations
+
+import pathlib
+import sys
+
+import numpy as np
+import torch
+
+from sb3_dreamer import DreamerV3
+from sb3_dreamer.evaluation import evaluate_progress
+
+# The example scripts import their siblings by plain name, as they do when run.
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "examples"))
+from adapt import SHIPPED, adapt  # noqa: E402
+from protocol import QUICK  # noqa: E402
+from tasks import make_env  # noqa: E402
+
+SEEDS = (0, 1, 2)
+#: Evaluation episodes per agent, on one fixed set of targets.
+EPISODES = 30
+
+
+def _broken(seed: int):
+    return make_env("PointReach", broken=True, num_envs=1, seed=seed, randomize=False)
+
+
+def _score(model: DreamerV3) -> float:
+    return float(evaluate_progress(model, _broken(5), EPISODES).mean())
+
+
+def _adapted(seed: int, mode: str) -> float:
+    env = _broken(seed)
+    model = DreamerV3.load(SHIPPED, env=env, device="cpu")
+    model.set_random_seed(seed)
+    adapt(model, env, QUICK, mode)
+    return _score(model)
+
+
+def test_reward_free_adaptation_beats_zero_shot_and_privileged_does_at_least_as_well():
+    # Measured on a 2-core x86-64 CPU (torch 2.13, one thread): zero-shot 0.16; reward-free
+    # 0.55 / 0.61 / 0.33 and privileged 0.68 / 0.71 / 0.70 for seeds 0 / 1 / 2. An adaptation
+    # that fails outright settles at 0.24 (it learns to push one way and sits at the wall), so
+    # the mean clears zero-shot + 0.15 even if one seed of three fails like that.
+    torch.set_num_threads(1)
+    zero_shot = _score(DreamerV3.load(SHIPPED, env=_broken(0), device="cpu"))
+    reward_free = np.array([_adapted(seed, "reward-free") for seed in SEEDS])
+    privileged = np.array([_adapted(seed, "privileged") for seed in SEEDS])
+    scores = f"zero-shot {zero_shot:.3f}, reward-free {reward_free.round(3)}, privileged {privileged.round(3)}"
+    assert reward_free.mean() > zero_shot + 0.15, scores
+    assert privileged.mean() >= reward_free.mean(), scores
