@@ -59,6 +59,7 @@ def _world_model_params(model: DreamerV3, parts) -> dict[str, torch.Tensor]:
 
 CASES = {
     "reward-free dynamics": ("reward_free_adapt", "dynamics"),
+    "reward-free anchored": ("reward_free_adapt", "anchored"),
     "reward-free dynamics+continue": ("reward_free_adapt", "dynamics+continue"),
     "reward-free all": ("reward_free_adapt", "all"),
     "reward-free custom": ("reward_free_adapt", FreezePolicy(("rssm.sequence_model",), {"dyn": 1.0})),
