@@ -75,13 +75,17 @@ def main(argv: list[str] | None = None) -> None:
         pretrain(protocol, task, protocol.pretrain_steps, protocol.pretrain_envs, args.seed,
                  device=args.device).save(checkpoint)
     model, broken = load_for_adaptation(checkpoint, task, args.seed, args.device)
-    nominal = make_env(task, broken=False, num_envs=1, seed=args.seed + 1000, randomize=False,
+
+    def evaluate(broken_robot: bool) -> np.ndarray:
+        """Progress on a fresh evaluation world, so every score sees the same episodes."""
+        env = make_env(task, broken=broken_robot, num_envs=1, seed=args.seed + 1000, randomize=False,
                        device=None if args.device == "auto" else args.device)
-    scores = {"pre-trained, nominal robot": evaluate_progress(model, nominal, args.episodes),
-              "zero-shot, broken robot": evaluate_progress(model, broken, args.episodes)}
+        return evaluate_progress(model, env, args.episodes)
+
+    scores = {"pre-trained, nominal robot": evaluate(False), "zero-shot, broken robot": evaluate(True)}
     print(f"adapting reward-free for {minutes:g} minutes of interaction ...")
     progress = adapt(model, broken, protocol, "reward-free", minutes)
-    scores["reward-free adapted, broken robot"] = evaluate_progress(model, broken, args.episodes)
+    scores["reward-free adapted, broken robot"] = evaluate(True)
 
     metric = progress.tracker.metric
     print(f"\n{task}, failure: {DEGRADATIONS[task]}  ({args.episodes} episodes each, deterministic policy)")
