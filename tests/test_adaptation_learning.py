@@ -4,8 +4,10 @@ zero-shot agent over several seeds, and the privileged baseline does at least as
 
 from __future__ import annotations
 
+import multiprocessing
 import pathlib
 import sys
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import torch
@@ -33,6 +35,7 @@ def _score(model: DreamerV3) -> float:
 
 
 def _adapted(seed: int, mode: str) -> float:
+    torch.set_num_threads(1)  # the debug model is launch-bound; one core per adaptation
     env = _broken(seed)
     model = DreamerV3.load(SHIPPED, env=env, device="cpu")
     model.set_random_seed(seed)
@@ -45,10 +48,13 @@ def test_reward_free_adaptation_beats_zero_shot_and_privileged_does_at_least_as_
     # 0.55 / 0.61 / 0.33 and privileged 0.68 / 0.71 / 0.70 for seeds 0 / 1 / 2. An adaptation
     # that fails outright settles at 0.24 (it learns to push one way and sits at the wall), so
     # the mean clears zero-shot + 0.15 even if one seed of three fails like that.
-    torch.set_num_threads(1)
     zero_shot = _score(DreamerV3.load(SHIPPED, env=_broken(0), device="cpu"))
-    reward_free = np.array([_adapted(seed, "reward-free") for seed in SEEDS])
-    privileged = np.array([_adapted(seed, "privileged") for seed in SEEDS])
-    scores = f"zero-shot {zero_shot:.3f}, reward-free {reward_free.round(3)}, privileged {privileged.round(3)}"
-    assert reward_free.mean() > zero_shot + 0.15, scores
-    assert privileged.mean() >= reward_free.mean(), scores
+    runs = [(seed, mode) for mode in ("reward-free", "privileged") for seed in SEEDS]
+    # Independent runs, one per core: a run's result does not depend on where it runs.
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        scores = np.array(list(pool.map(_adapted, *zip(*runs)))).reshape(2, len(SEEDS))
+    reward_free, privileged = scores
+    summary = f"zero-shot {zero_shot:.3f}, reward-free {reward_free.round(3)}, privileged {privileged.round(3)}"
+    print(summary)
+    assert reward_free.mean() > zero_shot + 0.15, summary
+    assert privileged.mean() >= reward_free.mean(), summary
