@@ -77,7 +77,7 @@ class SequenceModel(nn.Module):
 
     def forward(self, deter: torch.Tensor, stoch: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """One step; loops over time should build a :meth:`stepper` once instead."""
-        return self.stepper()(deter, stoch.flatten(-2), self.squash_action(action))
+        return self.stepper()(deter, stoch.flatten(-2), action)
 
     def stepper(self) -> "RecurrentStep":
         """The step with its weights assembled for the current parameters (and autocast dtype)."""
@@ -123,10 +123,11 @@ class RecurrentStep:
         return weight if self.dtype is None else weight.to(self.dtype)
 
     def __call__(self, deter: torch.Tensor, stoch: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """Next deter from ``deter`` (..., D), flat ``stoch`` (..., S*C) and a squashed ``action``."""
+        """Next deter from ``deter`` (..., D), flat ``stoch`` (..., S*C) and ``action`` (..., A)."""
         lead = deter.shape[:-1]
         flat = deter.reshape(-1, deter.shape[-1])
-        x = torch.cat([flat, stoch.reshape(flat.shape[0], -1), action.reshape(flat.shape[0], -1)], -1)
+        action = SequenceModel.squash_action(action).reshape(flat.shape[0], -1)
+        x = torch.cat([flat, stoch.reshape(flat.shape[0], -1), action], -1)
         x = torch.addmm(self.in_bias, x, self.in_weight)
         x = nn.functional.silu(rms_norm(x.unflatten(-1, self.in_scale.shape), self.in_scale, self.in_eps).flatten(-2))
         flat_in = flat.to(x.dtype)
@@ -196,11 +197,10 @@ class RSSM(nn.Module):
     ) -> tuple[Latent, torch.Tensor]:
         """One posterior step; ``is_first`` rows start from the zero state and zero action.
 
-        ``step`` is a :meth:`SequenceModel.stepper` built once for a loop over time, which then
-        passes actions already squashed; without it the step is built here.
+        ``step`` is a :meth:`SequenceModel.stepper` built once for a loop over time; without it
+        the step is built here.
         """
-        if step is None:
-            step, prev_action = self.sequence_model.stepper(), self.sequence_model.squash_action(prev_action)
+        step = step if step is not None else self.sequence_model.stepper()
         keep = (~is_first).to(tokens.dtype).unsqueeze(-1)
         deter = step(state.deter * keep, state.stoch.flatten(-2) * keep, prev_action * keep)
         logits = self.posterior(torch.cat([deter, tokens], -1))
@@ -213,7 +213,6 @@ class RSSM(nn.Module):
     ) -> tuple[Latent, torch.Tensor]:
         """Posterior states and logits over (B, T) sequences."""
         step = self.sequence_model.stepper()
-        prev_actions = self.sequence_model.squash_action(prev_actions)
         deters, stochs, logits = [], [], []
         for t in range(tokens.shape[1]):
             state, logit = self.observe_loop_step(state, prev_actions[:, t], tokens[:, t], is_first[:, t], step=step)
@@ -225,10 +224,10 @@ class RSSM(nn.Module):
     def imagine_step(self, state: Latent, action: torch.Tensor, step: RecurrentStep | None = None) -> Latent:
         """One prior step: advance the sequence model and sample z from the dynamics predictor.
 
-        ``step`` as in :meth:`observe_step`; actions are squashed here either way.
+        ``step`` as in :meth:`observe_step`.
         """
-        step = step or self.sequence_model.stepper()
-        deter = step(state.deter, state.stoch.flatten(-2), self.sequence_model.squash_action(action))
+        step = step if step is not None else self.sequence_model.stepper()
+        deter = step(state.deter, state.stoch.flatten(-2), action)
         stoch = sample_onehot(self.log_probs(self.dynamics_predictor(deter)))
         return Latent(deter, stoch.to(deter.dtype))
 
