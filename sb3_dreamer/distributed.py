@@ -147,8 +147,8 @@ class DataParallelUpdate(DreamerUpdate):
     """
 
     def __init__(self, policy: DreamerPolicy, optimizer: torch.optim.Optimizer, scales: LossScales, world_size: int,
-                 cuda_graph: bool | None = None, amp: bool | None = None) -> None:
-        super().__init__(policy, optimizer, scales, cuda_graph=cuda_graph, amp=amp)
+                 cuda_graph: bool | None = None, amp: bool | None = None, compile: bool | None = None) -> None:
+        super().__init__(policy, optimizer, scales, cuda_graph=cuda_graph, amp=amp, compile=compile)
         self.world_size = world_size
 
     def _reduce_gradients(self) -> None:
@@ -233,7 +233,8 @@ class DataParallelDreamerV3(DreamerV3):
         behavior = self.policy.behavior
         behavior.retnorm = GatheredReturnNormalizer(behavior.retnorm, self._world)
         self._updater = DataParallelUpdate(self.policy, self.policy.optimizer, LossScales.from_config(self.policy),
-                                           self._world, cuda_graph=self.cuda_graph, amp=self.amp)
+                                           self._world, cuda_graph=self.cuda_graph, amp=self.amp,
+                                           compile=self.compile)
         with torch.no_grad():
             for tensor in self.policy.state_dict().values():
                 dist.broadcast(tensor, src=0)

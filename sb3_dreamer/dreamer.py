@@ -118,11 +118,16 @@ class DreamerV3(BaseAlgorithm):
             **self.policy_kwargs,
         ).to(self.device)
         self.replay_buffer = self._make_replay(self.n_envs)
-        self._updater = DreamerUpdate(self.policy, self.policy.optimizer, LossScales.from_config(self.policy),
-                                      cuda_graph=self.cuda_graph, amp=self.amp, compile=self.compile)
+        self._updater = self._make_updater(self.policy.optimizer, LossScales.from_config(self.policy))
         self._reset_acting_state(self.n_envs)
         self._update_credit = 0.0
         self._train_metrics: dict[str, torch.Tensor] = {}
+
+    def _make_updater(self, optimizer: torch.optim.Optimizer, scales: LossScales) -> DreamerUpdate:
+        """The update step on ``optimizer`` and ``scales``, with this model's CUDA-graph, autocast
+        and compile switches."""
+        return DreamerUpdate(self.policy, optimizer, scales, cuda_graph=self.cuda_graph, amp=self.amp,
+                             compile=self.compile)
 
     def _make_replay(self, n_envs: int, with_reward: bool = True) -> SequenceReplay:
         return SequenceReplay(**self._replay_arguments(n_envs, with_reward, self.buffer_size))
@@ -376,7 +381,7 @@ class DreamerV3(BaseAlgorithm):
         scales = LossScales.from_config(policy)
         world_scales = {k: freeze.losses.get(k, 0.0) for k in scales.world_model()}
         scales = dataclasses.replace(scales, **world_scales, repval=0.0 if reward_free else scales.repval)
-        updater = DreamerUpdate(policy, optimizer, scales, cuda_graph=self.cuda_graph, amp=self.amp, compile=self.compile)
+        updater = self._make_updater(optimizer, scales)
         replay = self._make_replay(venv.num_envs, with_reward=not reward_free)
         saved = (self.env, self.n_envs, self.num_timesteps, self._episode_num, self._update_credit)
         self.env, self.n_envs, self._last_obs, self._update_credit = venv, venv.num_envs, None, 0.0

@@ -122,6 +122,9 @@ def _rank_main(rank: int, port: int, out_dir: str) -> None:
         result = {"nvls": os.environ.get("NCCL_NVLS_ENABLE"), "context": context,
                   "first": first_update(model, rank, WORLD)}
         result["sampling_agreed"] = sampling_agreement(model, rank)
+        # (c) the data-parallel update keeps the model's switches (compiling is lazy: no cost here).
+        switches = DataParallelDreamerV3("MlpPolicy", PointReach(), seed=0, compile=True, **TEST_KWARGS)
+        result["switches"] = (type(switches._updater).__name__, switches._updater.compile)
         # (a) a short learn through the data-parallel loop.
         trained = DataParallelDreamerV3("MlpPolicy", PointReach(), seed=0, verbose=1, **TEST_KWARGS)
         result["replay_is_shard"] = isinstance(trained.replay_buffer, ShardedReplay)
@@ -234,6 +237,11 @@ def test_sampling_starts_on_all_ranks_at_once(ranks):
     results, _ = ranks
     expected = [False] * LENGTH + [True]
     assert [r["sampling_agreed"] for r in results] == [expected, expected]
+
+
+def test_the_data_parallel_update_keeps_the_models_switches(ranks):
+    for result in ranks[0]:
+        assert result["switches"] == ("DataParallelUpdate", True)
 
 
 def test_each_rank_steps_its_own_worlds_and_only_rank_zero_logs(ranks):
