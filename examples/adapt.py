@@ -13,8 +13,7 @@ import argparse
 import pathlib
 import time
 
-import torch
-from protocol import PROTOCOLS, Protocol
+from protocol import PROTOCOLS, Protocol, select_protocol
 from stable_baselines3.common.vec_env import VecEnv
 from tasks import DEGRADATIONS, make_env
 
@@ -68,9 +67,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--progress-bar", action="store_true")
     args = parser.parse_args(argv)
 
-    if args.preset == "quick":
-        torch.set_num_threads(1)  # the debug model is launch-bound: more threads only spin
-    protocol = PROTOCOLS[args.preset]
+    protocol = select_protocol(args.preset)
     task = args.task or protocol.tasks[0]
     model, env = load_for_adaptation(args.checkpoint, task, args.seed, args.device)
     before = evaluate_progress(model, env, args.episodes)

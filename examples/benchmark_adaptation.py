@@ -17,7 +17,7 @@ import time
 
 import torch
 from pretrain import policy_for
-from protocol import PROTOCOLS
+from protocol import PROTOCOLS, select_protocol
 from tasks import DEGRADATIONS, make_env
 
 from sb3_dreamer import DreamerV3
@@ -32,9 +32,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--device", default="auto", help="torch device of the agent: auto, cpu, cuda")
     args = parser.parse_args(argv)
 
-    if args.preset == "quick":
-        torch.set_num_threads(1)  # the debug model is launch-bound: more threads only spin
-    protocol = PROTOCOLS[args.preset]
+    protocol = select_protocol(args.preset)
     env = make_env(args.task, broken=True, num_envs=1, seed=0, randomize=False,
                    device=None if args.device == "auto" else args.device)
     model = DreamerV3(policy_for(env.observation_space), env, seed=0, device=args.device, **protocol.model)

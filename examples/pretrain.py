@@ -14,10 +14,9 @@ import argparse
 import pathlib
 import time
 
-import torch
 import torch.distributed as dist
 from gymnasium import spaces
-from protocol import PROTOCOLS, Protocol
+from protocol import PROTOCOLS, Protocol, select_protocol
 from tasks import DEGRADATIONS, make_env
 
 from sb3_dreamer import DreamerV3
@@ -57,9 +56,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--progress-bar", action="store_true")
     args = parser.parse_args(argv)
 
-    if args.preset == "quick":
-        torch.set_num_threads(1)  # the debug model is launch-bound: more threads only spin
-    protocol = PROTOCOLS[args.preset]
+    protocol = select_protocol(args.preset)
     task = args.task or protocol.tasks[0]
     steps = args.steps or protocol.pretrain_steps
     start = time.perf_counter()

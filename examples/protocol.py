@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import torch
+
 from sb3_dreamer import presets
 
 
@@ -58,3 +60,10 @@ PAPER = Protocol(
 )
 
 PROTOCOLS = {"quick": QUICK, "paper": PAPER}
+
+
+def select_protocol(preset: str) -> Protocol:
+    """The protocol named ``preset``; ``quick`` also keeps torch to one intra-op thread."""
+    if preset == "quick":
+        torch.set_num_threads(1)  # the debug model is launch-bound: more threads only spin
+    return PROTOCOLS[preset]

@@ -20,10 +20,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-import torch
 from adapt import SHIPPED, adapt, load_for_adaptation
 from pretrain import pretrain
-from protocol import PROTOCOLS
+from protocol import PROTOCOLS, select_protocol
 from tasks import DEGRADATIONS, make_env
 
 from sb3_dreamer.evaluation import evaluate_progress
@@ -62,9 +61,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--plot", type=pathlib.Path, default=pathlib.Path("quickstart.png"))
     args = parser.parse_args(argv)
 
-    if args.preset == "quick":
-        torch.set_num_threads(1)  # the debug model is launch-bound: more threads only spin
-    protocol = PROTOCOLS[args.preset]
+    protocol = select_protocol(args.preset)
     task = args.task or protocol.tasks[0]
     minutes = args.minutes or protocol.minutes
     start = time.perf_counter()

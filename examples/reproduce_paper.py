@@ -22,10 +22,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-import torch
 from adapt import SHIPPED, adapt, load_for_adaptation
 from pretrain import pretrain
-from protocol import PROTOCOLS, Protocol
+from protocol import PROTOCOLS, Protocol, select_protocol
 from tasks import DEGRADATIONS
 
 from sb3_dreamer.evaluation import EpisodeScore, evaluate_progress, track_progress
@@ -104,9 +103,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=pathlib.Path, help="output folder (default: reproduce_<preset>)")
     args = parser.parse_args(argv)
 
-    if args.preset == "quick":
-        torch.set_num_threads(1)  # the debug model is launch-bound: more threads only spin
-    protocol = PROTOCOLS[args.preset]
+    protocol = select_protocol(args.preset)
     tasks = args.tasks or list(protocol.tasks)
     seeds = args.seeds or list(protocol.seeds)
     folder = args.checkpoints or (SHIPPED.parent if args.preset == "quick" else pathlib.Path("checkpoints"))
