@@ -10,6 +10,7 @@ reports no progress. :class:`ProgressCallback` records these scores while an age
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -120,6 +121,19 @@ def _as_vec_env(env: GymEnv) -> VecEnv:
     return env if isinstance(env, VecEnv) else DummyVecEnv([lambda: env])
 
 
+def _play(model: BaseAlgorithm, venv: VecEnv, tracker: ProgressTracker, steps: int,
+          deterministic: bool) -> Iterator[int]:
+    """Run ``model`` (recurrent state included) on ``venv`` for up to ``steps`` steps per world,
+    scoring them in ``tracker``; yields the step count after each step."""
+    obs, state = venv.reset(), None
+    starts = np.ones(venv.num_envs, bool)
+    for step in range(1, steps + 1):
+        actions, state = model.predict(obs, state, starts, deterministic=deterministic)
+        obs, rewards, starts, infos = venv.step(actions)
+        tracker.update(infos, rewards, starts, step)
+        yield step
+
+
 def track_progress(
     model: BaseAlgorithm,
     env: GymEnv,
@@ -138,12 +152,8 @@ def track_progress(
     per_world = steps_for(venv, minutes, steps)
     dt = control_dt if control_dt is not None else env_control_dt(venv)
     tracker = ProgressTracker(venv.num_envs, dt)
-    obs, state = venv.reset(), None
-    starts = np.ones(venv.num_envs, bool)
-    for step in range(1, per_world + 1):
-        actions, state = model.predict(obs, state, starts, deterministic=deterministic)
-        obs, rewards, starts, infos = venv.step(actions)
-        tracker.update(infos, rewards, starts, step)
+    for _ in _play(model, venv, tracker, per_world, deterministic):
+        pass
     return tracker
 
 
@@ -164,12 +174,7 @@ def evaluate_progress(
         raise ValueError(f"n_episodes must be positive, got {n_episodes}")
     venv = _as_vec_env(env)
     tracker = ProgressTracker(venv.num_envs, env_control_dt(venv))
-    obs, state = venv.reset(), None
-    starts = np.ones(venv.num_envs, bool)
-    for step in range(1, max_steps + 1):
-        actions, state = model.predict(obs, state, starts, deterministic=deterministic)
-        obs, rewards, starts, infos = venv.step(actions)
-        tracker.update(infos, rewards, starts, step)
+    for _ in _play(model, venv, tracker, max_steps, deterministic):
         if len(tracker.episodes) >= n_episodes:
             return tracker.scores()[:n_episodes]
     raise RuntimeError(f"only {len(tracker.episodes)} of {n_episodes} episodes finished in {max_steps} steps")
