@@ -35,7 +35,7 @@ class Protocol:
 #: the ``anchored`` freeze policy: the paper's ``dynamics`` plus the reconstruction loss through
 #: the frozen decoder. With the KL alone the debug model's state drifts where its frozen heads
 #: misread it, and two of three seeds end up pushing into the wall (README, "Reward-free
-#: adaptation on the toy").
+#: adaptation on the toy, measured").
 QUICK = Protocol(
     tasks=("PointReach",),
     model=dict(presets.CPU),

@@ -47,10 +47,9 @@ class PointReach(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        self.x, self.t = 0.0, 0
+        self.t = 0
         self.target = float(self.np_random.uniform(-1.0, 1.0))
-        if self.randomize:
-            self.x = float(self.np_random.uniform(-2.0, 2.0))
+        self.x = float(self.np_random.uniform(-2.0, 2.0)) if self.randomize else 0.0
         scale = self.np_random.uniform(2.0 / 3.0, 4.0 / 3.0) if self.randomize else 1.0
         self.gain = self.nominal_gain * scale
         return self._obs(), {}
