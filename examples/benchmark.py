@@ -115,7 +115,7 @@ def agent_benchmark(args: argparse.Namespace) -> None:
         config={"imag_last": args.imag_last} if args.imag_last else None,
         cuda_graph=False if args.no_cuda_graph else None,
         amp=False if args.no_amp else None,
-        compile=False if args.no_compile else None,
+        compile=args.compile,
         device=device,
         seed=0,
     )
@@ -153,7 +153,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--warmup", type=int, default=5, help="updates before timing (graph capture included)")
     parser.add_argument("--no-cuda-graph", action="store_true")
     parser.add_argument("--no-amp", action="store_true")
-    parser.add_argument("--no-compile", action="store_true", help="eager loops instead of torch.compile")
+    parser.add_argument("--compile", action=argparse.BooleanOptionalAction, default=None,
+                        help="torch.compile the update's loops (default: on CUDA only)")
     parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads on CPU")
     return parser.parse_args(argv)
 

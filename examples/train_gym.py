@@ -3,6 +3,7 @@
     python examples/train_gym.py --env Pendulum-v1 --steps 30000 --size size1m --train-ratio 512
     python examples/train_gym.py --env CartPole-v1 --steps 30000 --size size1m --train-ratio 512
     python examples/train_gym.py --env Pendulum-v1 --preset cpu --steps 20000   # laptop CPU
+    python examples/train_gym.py --env Pendulum-v1 --preset cpu --steps 15000 --compile   # CPU, compiled loops
 """
 
 from __future__ import annotations
@@ -31,6 +32,8 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--save", default=None, help="path to save the trained model")
     parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads on CPU")
+    parser.add_argument("--compile", action=argparse.BooleanOptionalAction, default=None,
+                        help="torch.compile the update's loops (default: on CUDA only)")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -41,7 +44,8 @@ def main() -> None:
         kwargs["size"] = args.size
     if args.learning_rate:
         kwargs["learning_rate"] = args.learning_rate
-    model = DreamerV3("MlpPolicy", gym.make(args.env), device=args.device, seed=args.seed, verbose=1, **kwargs)
+    model = DreamerV3("MlpPolicy", gym.make(args.env), device=args.device, seed=args.seed, verbose=1,
+                      compile=args.compile, **kwargs)
     start = time.perf_counter()
     model.learn(args.steps, log_interval=10)
     minutes = (time.perf_counter() - start) / 60

@@ -1,0 +1,25 @@
+"""examples/benchmark.py: its switches and one short run of the agent benchmark on CPU."""
+
+from __future__ import annotations
+
+import pathlib
+import sys
+
+import pytest
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "examples"))
+import benchmark  # noqa: E402
+
+
+@pytest.mark.parametrize("flags, expected", [([], None), (["--compile"], True), (["--no-compile"], False)])
+def test_compile_switch_is_on_off_or_the_device_default(flags, expected):
+    assert benchmark.parse_args(flags).compile is expected
+
+
+def test_agent_benchmark_reports_its_row(capsys):
+    args = benchmark.parse_args(["--size", "debug", "--device", "cpu", "--batch-size", "4", "--batch-length", "8",
+                                 "--updates", "2", "--warmup", "1", "--no-compile"])
+    benchmark.agent_benchmark(args)
+    header, row = capsys.readouterr().out.strip().splitlines()[-2:]
+    assert "ms/update" in header and "behaviour ms" in header
+    assert row.split()[:4] == ["debug", "0.04M", "4x8", "eager+fp32"]
