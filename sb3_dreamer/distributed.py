@@ -221,8 +221,16 @@ class DataParallelDreamerV3(DreamerV3):
             self.seed += self._rank
         self._host = _host_group() if self._world > 1 else None
 
+    def _make_updater(self, optimizer: torch.optim.Optimizer, scales: LossScales) -> DreamerUpdate:
+        """Across ranks, the update that averages gradients; alone, the plain one."""
+        if self._world == 1:
+            return super()._make_updater(optimizer, scales)
+        return DataParallelUpdate(self.policy, optimizer, scales, self._world, cuda_graph=self.cuda_graph,
+                                  amp=self.amp, compile=self.compile)
+
     def _make_parallel(self) -> None:
-        """Swap in the gathering normaliser and averaging update, broadcast rank 0's state."""
+        """Swap in the gathering normaliser, broadcast rank 0's state (the update is
+        :meth:`_make_updater`'s)."""
         if self._world == 1:
             return
         counts = torch.tensor([self.n_envs])
@@ -232,9 +240,6 @@ class DataParallelDreamerV3(DreamerV3):
             raise ValueError(f"every rank must step the same number of worlds; got {[int(c) for c in gathered]}")
         behavior = self.policy.behavior
         behavior.retnorm = GatheredReturnNormalizer(behavior.retnorm, self._world)
-        self._updater = DataParallelUpdate(self.policy, self.policy.optimizer, LossScales.from_config(self.policy),
-                                           self._world, cuda_graph=self.cuda_graph, amp=self.amp,
-                                           compile=self.compile)
         with torch.no_grad():
             for tensor in self.policy.state_dict().values():
                 dist.broadcast(tensor, src=0)
@@ -309,7 +314,8 @@ def make_data_parallel(model: DreamerV3) -> DataParallelDreamerV3:
 
     Like ``torch.nn.utils.parametrize``, this changes the object's class to the subclass that
     adds the behaviour (:class:`DataParallelDreamerV3`): the policy, env and counters are kept,
-    the replay is replaced by this rank's empty shard, the seed is offset by the rank and every
+    the replay is replaced by this rank's empty shard and the update by the averaging one, the
+    seed is offset by the rank and every
     rank takes rank 0's parameters. Call it on every rank, before the first ``learn``.
     """
     if isinstance(model, DataParallelDreamerV3):
@@ -321,5 +327,6 @@ def make_data_parallel(model: DreamerV3) -> DataParallelDreamerV3:
     model._join_world()
     model.set_random_seed(model.seed)
     model.replay_buffer = model._make_replay(model.n_envs)
+    model._updater = model._make_updater(model.policy.optimizer, LossScales.from_config(model.policy))
     model._make_parallel()
     return model
