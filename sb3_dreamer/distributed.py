@@ -315,8 +315,8 @@ def make_data_parallel(model: DreamerV3) -> DataParallelDreamerV3:
     Like ``torch.nn.utils.parametrize``, this changes the object's class to the subclass that
     adds the behaviour (:class:`DataParallelDreamerV3`): the policy, env and counters are kept,
     the replay is replaced by this rank's empty shard and the update by the averaging one, the
-    seed is offset by the rank and every
-    rank takes rank 0's parameters. Call it on every rank, before the first ``learn``.
+    seed is offset by the rank and every rank takes rank 0's parameters. Call it on every rank,
+    before the first ``learn``.
     """
     if isinstance(model, DataParallelDreamerV3):
         raise TypeError("the model is already data-parallel")
