@@ -45,13 +45,18 @@ def resolve_degradation(available: Mapping[str, Degradation], name: str | Degrad
     """Return the degradation called ``name`` among ``available`` (``None`` means nominal).
 
     Raises:
-        ValueError: ``name`` is not one of the task's degradations.
+        TypeError: ``name`` is neither a string, a ``Degradation`` nor ``None``.
+        ValueError: ``name`` is not one of the task's degradations (a ``Degradation`` must equal one).
     """
     if name is None:
         return None
-    if isinstance(name, Degradation):
-        name = name.name
-    if name not in available:
+    if not isinstance(name, (str, Degradation)):
+        raise TypeError(f"degradation must be a name, a Degradation or None, got {name!r}")
+    key = name.name if isinstance(name, Degradation) else name
+    if key not in available:
         known = ", ".join(sorted(available)) or "none"
-        raise ValueError(f"unknown degradation {name!r} for {task_id}; available: {known}")
-    return available[name]
+        raise ValueError(f"unknown degradation {key!r} for {task_id}; available: {known}")
+    if isinstance(name, Degradation) and name != available[key]:
+        raise ValueError(f"degradation {name!r} differs from {task_id}'s {key!r} ({available[key]!r}); "
+                         "pass its name")
+    return available[key]

@@ -18,6 +18,8 @@ import newton
 import numpy as np
 import warp as wp
 
+from .validation import check_int, check_interval, check_real, check_vector
+
 Interval = tuple[float, float]
 Vec3 = tuple[float, float, float]
 
@@ -26,16 +28,19 @@ Vec3 = tuple[float, float, float]
 class Randomization:
     """Which randomisation terms are on, and their ranges (``None`` switches a term off).
 
+    Every range is checked when made: finite, ``lo <= hi`` and physically valid (limits below);
+    a bad one raises naming the term and its value.
+
     Attributes:
-        gravity_scale: factor on the nominal gravity magnitude, ``U(lo, hi)``.
-        gravity_tilt_deg: largest tilt of the gravity direction, degrees.
-        mass_scale: factor on each body's mass and inertia, ``U(lo, hi)``.
-        com_shift: largest shift of each body's centre of mass per axis, metres.
-        friction: friction coefficient of the robot's shapes, ``U(lo, hi)``.
-        push_interval: seconds between pushes, ``U(lo, hi)``; a push changes the root body's
-            velocity by up to ``push_linear`` (m/s) and ``push_angular`` (rad/s) per axis.
+        gravity_scale: factor on the nominal gravity magnitude, ``U(lo, hi)``, ``0 <= lo``.
+        gravity_tilt_deg: largest tilt of the gravity direction, degrees, in ``[0, 180]``.
+        mass_scale: factor on each body's mass and inertia, ``U(lo, hi)``, ``0 < lo``.
+        com_shift: largest shift of each body's centre of mass per axis, metres, ``>= 0``.
+        friction: friction coefficient of the robot's shapes, ``U(lo, hi)``, ``0 <= lo``.
+        push_interval: seconds between pushes, ``U(lo, hi)``, ``0 < lo``; a push changes the root
+            body's velocity by up to ``push_linear`` (m/s) and ``push_angular`` (rad/s) per axis (``>= 0``).
         wrench_interval: seconds between changes of a persistent world-frame wrench on the root
-            body of up to ``wrench_force`` (N) and ``wrench_torque`` (N m) per axis.
+            body, ``0 < lo``, of up to ``wrench_force`` (N) and ``wrench_torque`` (N m) per axis (``>= 0``).
     """
 
     gravity_scale: Interval | None = (0.9, 1.1)
@@ -49,6 +54,22 @@ class Randomization:
     wrench_interval: Interval | None = None
     wrench_force: Vec3 = (0.0, 0.0, 0.0)
     wrench_torque: Vec3 = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        checked = {}
+        for name, low, low_open in (("gravity_scale", 0.0, False), ("mass_scale", 0.0, True), ("friction", 0.0, False),
+                                    ("push_interval", 0.0, True), ("wrench_interval", 0.0, True)):
+            if getattr(self, name) is not None:
+                checked[name] = check_interval(f"Randomization.{name}", getattr(self, name), low, low_open)
+        if self.gravity_tilt_deg is not None:
+            checked["gravity_tilt_deg"] = check_real("Randomization.gravity_tilt_deg", self.gravity_tilt_deg,
+                                                     low=0.0, high=180.0)
+        if self.com_shift is not None:
+            checked["com_shift"] = check_real("Randomization.com_shift", self.com_shift, low=0.0)
+        for name in ("push_linear", "push_angular", "wrench_force", "wrench_torque"):
+            checked[name] = check_vector(f"Randomization.{name}", getattr(self, name), 3, low=0.0)
+        for name, value in checked.items():  # plain floats and tuples, so that the config hashes and compares
+            object.__setattr__(self, name, value)
 
     @classmethod
     def off(cls) -> Randomization:
@@ -84,6 +105,11 @@ def resolve_randomization(randomize: bool | Randomization | dict, default: Rando
     if randomize is False:
         return Randomization.off()
     raise TypeError(f"randomize must be a bool, a dict of terms or a Randomization, got {type(randomize).__name__}")
+
+
+def check_seed(seed: int, name: str = "seed") -> int:
+    """``seed`` as an ``int`` in ``[0, 2**32)``, the range of the per-world random streams."""
+    return check_int(name, seed, low=0, high=2**32 - 1)
 
 
 def seed_rng(num_worlds: int, seed: int, device) -> wp.array:

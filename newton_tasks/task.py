@@ -20,12 +20,16 @@ import numpy as np
 import warp as wp
 
 from .degradation import Degradation
-from .randomization import DomainRandomizer, Randomization, seed_rng
+from .randomization import DomainRandomizer, Randomization, check_seed, seed_rng
+from .validation import check_dataclass_fields, check_int, check_real
 
 
 @dataclass(frozen=True)
 class TaskConfig:
     """Timing of a task; subclasses add their own tunables (all overridable from ``make_vec_env``).
+
+    Every field is checked against its type hint when the config is made (or ``replace``d); subclasses
+    add limits of their own fields by extending :meth:`validate`.
 
     Attributes:
         physics_dt: seconds per physics step.
@@ -38,6 +42,21 @@ class TaskConfig:
     decimation: int
     episode_steps: int
     substeps: int = 1
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise ``TypeError``/``ValueError`` naming the field, its value and the valid range if a field is invalid.
+
+        Subclasses extend it (calling ``super().validate()`` first) to bound their own fields.
+        """
+        name = type(self).__qualname__
+        check_real(f"{name}.physics_dt", self.physics_dt, low=0.0, low_open=True)
+        check_int(f"{name}.decimation", self.decimation, low=1)
+        check_int(f"{name}.episode_steps", self.episode_steps, low=1)
+        check_int(f"{name}.substeps", self.substeps, low=1)
+        check_dataclass_fields(self)
 
     @property
     def control_dt(self) -> float:
@@ -128,14 +147,16 @@ class Task(abc.ABC):
 
     def __init__(self, num_worlds: int, device: wp.context.Device, config: TaskConfig,
                  randomization: Randomization, seed: int):
-        if num_worlds < 1:
-            raise ValueError(f"num_worlds must be >= 1, got {num_worlds}")
-        self.num_worlds = num_worlds
+        if not isinstance(config, self.Config):
+            raise TypeError(f"config must be a {self.Config.__qualname__}, got {type(config).__qualname__}")
+        if not isinstance(randomization, Randomization):
+            raise TypeError(f"randomization must be a Randomization, got {type(randomization).__qualname__}")
+        config.validate()  # also where a subclass's __post_init__ does not call ours
+        self.num_worlds = check_int("num_worlds", num_worlds, low=1)
         self.device = device
         self.config = config
         self.randomization = randomization
-        self.seed = seed
-        self.degradation: Degradation | None = None
+        self.seed = check_seed(seed)
         self.sim: Sim
 
     # ---------------------------------------------------------------- build (once)
@@ -172,7 +193,7 @@ class Task(abc.ABC):
 
     def reseed(self, seed: int) -> None:
         """Restart every world's random stream from ``seed`` (takes effect from the next reset)."""
-        self.seed = seed
+        self.seed = check_seed(seed)
         self.rng.assign(seed_rng(self.num_worlds, seed, self.sim.device))
 
     # ---------------------------------------------------------------- every env step (graph-capturable)

@@ -21,9 +21,10 @@ import warp as wp
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from .degradation import Degradation, resolve_degradation
-from .randomization import resolve_randomization
-from .registry import get_task_class
+from .randomization import check_seed, resolve_randomization
+from .registry import TASKS, get_task_class
 from .task import Sim, Task
+from .validation import check_bool, check_int
 
 TorchObs = dict[str, torch.Tensor]
 
@@ -79,6 +80,29 @@ def default_device() -> str:
     return "cuda" if wp.get_cuda_device_count() > 0 else "cpu"
 
 
+def resolve_device(device: str | torch.device | wp.context.Device | None) -> wp.context.Device:
+    """The Warp device for ``make_vec_env``'s ``device`` argument (``None``: :func:`default_device`)."""
+    if device is None:
+        device = default_device()
+    if isinstance(device, wp.Device):
+        return device
+    if not isinstance(device, (str, torch.device)):
+        raise TypeError(f"device must be a str, a torch.device or None, got {device!r}")
+    try:
+        return wp.get_device(str(device))
+    except (RuntimeError, ValueError) as error:
+        available = ", ".join(repr(d.alias) for d in wp.get_devices())
+        raise ValueError(f"device must be one of {available} (or 'cuda' when a GPU is visible), "
+                         f"got {device!r}: {error}") from None
+
+
+def check_render_mode(render_mode: str | None) -> str | None:
+    """``render_mode`` if it is ``None`` or ``"rgb_array"``."""
+    if render_mode not in (None, "rgb_array"):
+        raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+    return render_mode
+
+
 class NewtonVecEnv(VecEnv):
     """A :class:`~newton_tasks.task.Task` simulated in ``task.num_worlds`` worlds, as an SB3 ``VecEnv``.
 
@@ -87,14 +111,19 @@ class NewtonVecEnv(VecEnv):
         degradation: name of a failure mode of the task applied to every world, or ``None``.
         render_mode: ``"rgb_array"`` or ``None``.
         capture_graph: record one env step in a Warp graph (CUDA graph on GPU, replay on CPU).
+
+    After :meth:`close` (:attr:`closed`), stepping, resetting, rendering and degrading raise ``RuntimeError``.
     """
 
-    def __init__(self, task: Task, degradation: str | None = None, render_mode: str | None = None,
+    def __init__(self, task: Task, degradation: str | Degradation | None = None, render_mode: str | None = None,
                  capture_graph: bool = True):
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if not isinstance(task, Task):
+            raise TypeError(f"task must be a newton_tasks.Task, got {task!r}")
+        degradation = resolve_degradation(task.degradations, degradation, task.task_id)
+        self.render_mode = check_render_mode(render_mode)
+        capture_graph = check_bool("capture_graph", capture_graph)
+        self.closed = False
         self.task = task
-        self.render_mode = render_mode
         self.render_world = 0
         self.sim_device = wp.get_device(task.device)
         self.device = torch.device(wp.device_to_torch(self.sim_device))
@@ -112,6 +141,7 @@ class NewtonVecEnv(VecEnv):
         self._pending_actions: np.ndarray | None = None
         self._t_start = time.time()
         self._graph = None
+        self._world_degradations: list[Degradation | None] = [None] * W
         self.set_degradation(degradation)
         if capture_graph:
             self._capture()
@@ -233,6 +263,7 @@ class NewtonVecEnv(VecEnv):
     # ---------------------------------------------------------------- torch fast path
     def reset_torch(self) -> TorchObs:
         """Reset every world; observations as tensors on :attr:`device`."""
+        self._check_open("reset")
         self._apply_pending_seed()
         with self._ordered_with_torch():
             self._reset_device(self._all)
@@ -252,6 +283,7 @@ class NewtonVecEnv(VecEnv):
         ``r``, ``l``, ``progress`` valid in the rows that ended. All returned tensors are copies.
         The NaN/inf check of ``actions`` is one reduction (on GPU, the step's only host sync).
         """
+        self._check_open("step_torch")
         if not isinstance(actions, torch.Tensor):
             raise TypeError(f"step_torch expects a torch.Tensor, got {type(actions).__name__}")
         self._check_action_shape(tuple(actions.shape))
@@ -276,6 +308,7 @@ class NewtonVecEnv(VecEnv):
         return {k: v.cpu().numpy() for k, v in obs.items()}
 
     def step_async(self, actions: np.ndarray) -> None:
+        self._check_open("step")
         actions = np.asarray(actions, dtype=np.float32)
         self._check_action_shape(actions.shape)
         if not np.isfinite(actions).all():
@@ -283,6 +316,7 @@ class NewtonVecEnv(VecEnv):
         self._pending_actions = actions
 
     def step_wait(self) -> VecEnvStepReturn:
+        self._check_open("step_wait")
         if self._pending_actions is None:
             raise RuntimeError("step_wait() called without step_async()")
         self._actions_t.copy_(torch.from_numpy(self._pending_actions))
@@ -328,6 +362,7 @@ class NewtonVecEnv(VecEnv):
         """Seed the next :meth:`reset`: every world's random stream restarts from ``seed`` and its index."""
         if seed is None:
             seed = int(np.random.randint(0, 2**31 - 1))
+        seed = check_seed(seed)
         self._seeds = [seed + i for i in range(self.num_envs)]
         return self._seeds
 
@@ -339,25 +374,42 @@ class NewtonVecEnv(VecEnv):
 
     @property
     def degradation(self) -> Degradation | None:
-        """The failure mode applied now, or ``None``."""
-        return self.task.degradation
+        """The failure mode of every world (``None``: all nominal).
+
+        Raises:
+            ValueError: the worlds differ (after a per-world :meth:`set_degradation`); read
+                :attr:`world_degradations`.
+        """
+        first, *rest = self._world_degradations
+        if any(d != first for d in rest):
+            names = sorted({d.name if d else "nominal" for d in self._world_degradations})
+            raise ValueError(f"the worlds have different degradations ({', '.join(names)}); "
+                             "read world_degradations for each world's")
+        return first
+
+    @property
+    def world_degradations(self) -> tuple[Degradation | None, ...]:
+        """The failure mode of each world (``None``: nominal), ``num_envs`` entries."""
+        return tuple(self._world_degradations)
 
     def set_degradation(self, name: str | Degradation | None, worlds: Iterable[int] | None = None) -> None:
-        """Apply the task's failure mode ``name`` (``None``: nominal) to ``worlds`` (default: all), now."""
+        """Apply the task's failure mode ``name`` (``None``: nominal) to ``worlds`` (default: all), now;
+        the other worlds keep theirs."""
+        self._check_open("set_degradation")
         degradation = resolve_degradation(self.task.degradations, name, self.task.task_id)
-        mask = np.ones(self.num_envs, dtype=bool)
-        if worlds is not None:
-            mask[:] = False
-            mask[self._indices(worlds)] = True
+        indices = self._indices(worlds)
+        mask = np.zeros(self.num_envs, dtype=bool)
+        mask[indices] = True
         self.task.apply_degradation(degradation, mask)
-        self.task.degradation = degradation
+        for w in indices:
+            self._world_degradations[w] = degradation
 
     def _indices(self, indices: VecEnvIndices | Iterable[int]) -> list[int]:
         if indices is None:
             return list(range(self.num_envs))
-        if isinstance(indices, int):
+        if isinstance(indices, (int, np.integer)):
             indices = [indices]
-        indices = [int(i) for i in indices]
+        indices = [check_int("world index", i) for i in indices]
         bad = [i for i in indices if not 0 <= i < self.num_envs]
         if bad:
             raise IndexError(f"world indices {bad} out of range for {self.num_envs} worlds")
@@ -395,6 +447,8 @@ class NewtonVecEnv(VecEnv):
     # ---------------------------------------------------------------- rendering, closing
     def render(self, mode: str | None = None) -> np.ndarray | None:
         """RGB image (H, W, 3) uint8 of world :attr:`render_world`."""
+        self._check_open("render")
+        world = check_int("render_world", self.render_world, low=0, high=self.num_envs - 1)
         mode = mode or self.render_mode
         if mode != "rgb_array":
             raise ValueError(f"NewtonVecEnv renders only 'rgb_array' (got {mode!r}); "
@@ -403,15 +457,21 @@ class NewtonVecEnv(VecEnv):
             from .render import Renderer
 
             self._renderer = Renderer(self.model)
-        eye, target = self.task.camera(self.render_world)
-        return self._renderer.render(self._state, self.render_world, eye, target)
+        eye, target = self.task.camera(world)
+        return self._renderer.render(self._state, world, eye, target)
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         return [self.render("rgb_array")]
 
     def close(self) -> None:
+        """Release the graph and renderer; the env refuses to step or reset afterwards (closing twice is fine)."""
         self._graph = None
         self._renderer = None
+        self.closed = True
+
+    def _check_open(self, what: str) -> None:
+        if self.closed:
+            raise RuntimeError(f"{what}() called on a closed NewtonVecEnv ({self.task.task_id}); make a new env")
 
 
 def make_vec_env(task_id: str, num_envs: int = 1, device: str | torch.device | None = None,
@@ -431,13 +491,21 @@ def make_vec_env(task_id: str, num_envs: int = 1, device: str | torch.device | N
         render_mode: ``"rgb_array"`` or ``None``.
         capture_graph: record each env step in a Warp graph (much faster; disable to debug kernels).
         **overrides: fields of the task's ``Config`` (e.g. ``episode_steps=100``).
+
+    Raises:
+        TypeError, ValueError: an argument, config field or randomisation term is invalid; every one
+            is checked before anything is built, and the error names it, its value and the valid range.
     """
-    if num_envs < 1:
-        raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+    if not isinstance(task_id, str):
+        raise TypeError(f"task_id must be one of {sorted(TASKS)}, got {task_id!r}")
     task_cls = get_task_class(task_id)
-    config = task_cls.Config().replace(**overrides)
+    num_envs = check_int("num_envs", num_envs, low=1)
+    sim_device = resolve_device(device)
+    degradation = resolve_degradation(task_cls.degradations, degradation, task_id)
     randomization = resolve_randomization(randomize, task_cls.default_randomization)
-    if seed is None:
-        seed = int(np.random.randint(0, 2**31 - 1))
-    task = task_cls(num_envs, wp.get_device(str(device or default_device())), config, randomization, seed)
+    seed = int(np.random.randint(0, 2**31 - 1)) if seed is None else check_seed(seed)
+    check_render_mode(render_mode)
+    check_bool("capture_graph", capture_graph)
+    config = task_cls.Config().replace(**overrides)
+    task = task_cls(num_envs, sim_device, config, randomization, seed)
     return NewtonVecEnv(task, degradation=degradation, render_mode=render_mode, capture_graph=capture_graph)
