@@ -73,7 +73,9 @@ class BlockLinear(nn.Module):
     """A block-diagonal dense layer: ``blocks`` independent Linear maps over equal slices.
 
     This is the recurrent core of the 2025 RSSM: a GRU whose hidden state is split into blocks
-    keeps its width with ``blocks`` times fewer weights and FLOPs.
+    keeps its width with ``blocks`` times fewer weights and FLOPs. The weights are initialised with
+    the full ``in_features`` as fan-in, as the official ``BlockLinear`` does (its fan-in counts the
+    blocks too), not the ``in_features // blocks`` that each output actually sees.
     """
 
     def __init__(self, in_features: int, out_features: int, blocks: int) -> None:
@@ -83,7 +85,7 @@ class BlockLinear(nn.Module):
         self.blocks = blocks
         self.weight = nn.Parameter(torch.empty(blocks, in_features // blocks, out_features // blocks))
         self.bias = nn.Parameter(torch.zeros(out_features))
-        trunc_normal_fan_in_(self.weight, in_features // blocks)
+        trunc_normal_fan_in_(self.weight, in_features)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return block_matmul(x, self.weight) + self.bias

@@ -1,9 +1,12 @@
-"""The RSSM's assembled recurrent step against the recipe's per-block formula."""
+"""The RSSM's recurrent core: its assembled step against the recipe's per-block formula, and its init."""
+
+import math
 
 import pytest
 import torch
 from torch import nn
 
+from sb3_dreamer.nn import _TRUNC_STD
 from sb3_dreamer.presets import SIZES
 from sb3_dreamer.world_model import SequenceModel
 
@@ -44,3 +47,14 @@ def test_assembled_step_matches_the_per_block_recipe(dense, monkeypatch):
     recipe_step(model, deter, stoch, action).square().sum().backward()
     for ours_grad, p in zip(grads, model.parameters()):
         torch.testing.assert_close(ours_grad, p.grad, rtol=1e-4, atol=1e-5)
+
+
+def test_block_linear_init_uses_the_full_fan_in():
+    # The official BlockLinear's fan-in is the whole input width (its kernel's fans count the
+    # blocks), so every block starts with std 1 / sqrt(in_features), truncated at two sigma.
+    model = SequenceModel(SIZES["size1m"], action_dim=3)
+    for layer, fan_in in ((model.hidden, 512 + 3 * 64 * 8), (model.gates, 512)):
+        weight = layer.weight.detach()
+        std = 1.0 / math.sqrt(fan_in)
+        assert abs(weight.std().item() / std - 1.0) < 0.03  # >= 65 K samples: ~0.3% sampling error
+        assert weight.abs().max().item() <= 2.0 * std / _TRUNC_STD
