@@ -12,13 +12,14 @@ _TRUNC_STD = 0.87962566103423978
 
 
 def trunc_normal_fan_in_(weight: torch.Tensor, fan_in: int, scale: float = 1.0) -> torch.Tensor:
-    """Initialise ``weight`` with variance ``scale / fan_in`` from a normal truncated at 2 sigma.
+    """Initialise ``weight`` with std ``scale / sqrt(fan_in)`` from a normal truncated at 2 sigma.
 
-    ``scale`` is the official recipe's ``outscale``: 0 gives zeros (reward and critic outputs).
+    ``scale`` is the official recipe's ``outscale``, which multiplies the weights (so the std, not
+    the variance): 0 gives zeros (reward and critic outputs), 0.01 the actor's small outputs.
     """
     if scale == 0.0:
         return nn.init.zeros_(weight)
-    std = math.sqrt(scale / fan_in) / _TRUNC_STD
+    std = scale / math.sqrt(fan_in) / _TRUNC_STD
     return nn.init.trunc_normal_(weight, 0.0, std, -2.0 * std, 2.0 * std)
 
 

@@ -1,4 +1,4 @@
-"""The RSSM's recurrent core: its assembled step against the recipe's per-block formula, and its init."""
+"""The RSSM's recurrent core against the recipe's per-block formula, and the recipe's initialisation."""
 
 import math
 
@@ -6,7 +6,7 @@ import pytest
 import torch
 from torch import nn
 
-from sb3_dreamer.nn import _TRUNC_STD
+from sb3_dreamer.nn import _TRUNC_STD, Linear
 from sb3_dreamer.presets import SIZES
 from sb3_dreamer.world_model import SequenceModel
 
@@ -58,3 +58,11 @@ def test_block_linear_init_uses_the_full_fan_in():
         std = 1.0 / math.sqrt(fan_in)
         assert abs(weight.std().item() / std - 1.0) < 0.03  # >= 65 K samples: ~0.3% sampling error
         assert weight.abs().max().item() <= 2.0 * std / _TRUNC_STD
+
+
+@pytest.mark.parametrize("outscale", [1.0, 0.1, 0.01])
+def test_output_layer_std_scales_linearly_with_outscale(outscale):
+    # The official Linear multiplies its initial kernel by outscale: std outscale / sqrt(fan-in).
+    torch.manual_seed(0)
+    weight = Linear(256, 512, outscale=outscale).weight.detach()
+    assert abs(weight.std().item() / (outscale / 16.0) - 1.0) < 0.03
