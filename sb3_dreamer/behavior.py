@@ -16,7 +16,6 @@ from sb3_dreamer.distributions import (
     sample_onehot,
     twohot_loss,
     twohot_mean,
-    unimix_logits,
 )
 from sb3_dreamer.nn import MLP, Linear
 from sb3_dreamer.presets import DreamerConfig, ModelSize
@@ -24,10 +23,11 @@ from sb3_dreamer.world_model import RSSM, ContinueHead, Latent, RecurrentStep, T
 
 
 class Actor(nn.Module):
-    """pi(a | h, z): a bounded normal for Box actions, a unimix categorical for Discrete ones.
+    """pi(a | h, z): a bounded normal for Box actions, a plain categorical for Discrete ones.
 
     Continuous actions live in [-1, 1] (the agent rescales them to the Box); discrete ones are
-    one-hot vectors.
+    one-hot vectors. As in the official policy head, no unimix is mixed into the categorical:
+    unimix belongs to the RSSM's latents.
     """
 
     def __init__(self, feat_dim: int, action_space: spaces.Space, size: ModelSize, config: DreamerConfig) -> None:
@@ -42,7 +42,7 @@ class Actor(nn.Module):
     def _params(self, features: torch.Tensor):
         x = self.out(self.mlp(features)).float()
         if self.discrete:
-            return unimix_logits(x, self.config.actor_unimix), None
+            return torch.log_softmax(x, -1), None
         mean_raw, std_raw = x.chunk(2, -1)
         return bounded_normal_params(mean_raw, std_raw, self.config.actor_min_std, self.config.actor_max_std)
 

@@ -73,7 +73,6 @@ class DreamerConfig:
     actor_min_std: float = 0.1
     actor_max_std: float = 1.0
     actor_outscale: float = 0.01
-    actor_unimix: float = 0.01
     # Optimiser.
     agc: float = 0.3
     eps: float = 1e-20

@@ -1,9 +1,11 @@
-"""Lambda-returns, percentile return normalisation, free bits and the slow critic."""
+"""Lambda-returns, percentile return normalisation, free bits, the slow critic and the discrete policy."""
 
 import torch
+from gymnasium import spaces
+from torch import nn
 
-from sb3_dreamer.behavior import ReturnNormalizer, lambda_return, percentiles
-from sb3_dreamer.presets import SIZES
+from sb3_dreamer.behavior import Actor, ReturnNormalizer, lambda_return, percentiles
+from sb3_dreamer.presets import SIZES, DreamerConfig
 from sb3_dreamer.world_model import RSSM
 
 
@@ -62,3 +64,19 @@ def test_free_bits_clip_kl_summed_over_latents():
     post = torch.log_softmax(other, -1).exp() * 0.99 + 0.0025
     per_latent = (post * (post.log() - torch.log(torch.tensor(0.25)))).sum(-1)
     torch.testing.assert_close(dyn, per_latent.sum(-1))
+
+
+def test_discrete_policy_is_the_softmax_of_its_logits():
+    # The official discrete policy is a plain categorical: no unimix floor under its probabilities.
+    torch.manual_seed(0)
+    actor = Actor(8, spaces.Discrete(3), SIZES["debug"], DreamerConfig())
+    with torch.no_grad():
+        actor.out.weight.mul_(1e3)  # far from uniform, where 1% unimix would show
+    features = torch.randn(5, 8)
+    probs = torch.softmax(actor.out(actor.mlp(features)), -1)
+    assert probs.min() < 1e-3
+    for action in range(3):
+        onehot = nn.functional.one_hot(torch.full((5,), action), 3).float()
+        logp, entropy = actor.log_prob_entropy(features, onehot)
+        torch.testing.assert_close(logp.exp(), probs[:, action], rtol=1e-5, atol=1e-7)
+    torch.testing.assert_close(entropy, -(probs * probs.log()).sum(-1), rtol=1e-4, atol=1e-6)
