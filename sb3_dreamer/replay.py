@@ -20,6 +20,18 @@ import torch
 FLAGS = ("is_first", "is_last", "is_terminal")
 
 
+def mark_abandoned(is_first: torch.Tensor, is_last: torch.Tensor) -> torch.Tensor:
+    """``is_last`` (B, T) also set on every step followed by an ``is_first`` within the sequence.
+
+    An episode cut short by a reset (a new ``learn``, ``set_env``, adaptation) has no ``is_last``
+    record; marking the step before the next start, as the official replay does, keeps the replay
+    value loss's lambda-return from running across into the next episode.
+    """
+    next_first = torch.zeros_like(is_first)
+    next_first[:, :-1] = is_first[:, 1:]
+    return is_last | next_first
+
+
 class SequenceReplay:
     """Replay of ``capacity`` steps in total, split evenly over ``n_envs`` streams."""
 
@@ -102,7 +114,10 @@ class SequenceReplay:
                 self._online_next[env] += stride
 
     def sample(self, batch_size: int, length: int) -> tuple[dict[str, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]:
-        """A batch of (batch_size, length) sequences and its (env, time) index for write-back."""
+        """A batch of (batch_size, length) sequences and its (env, time) index for write-back.
+
+        The batch's ``is_last`` also marks the step before every ``is_first`` (:func:`mark_abandoned`).
+        """
         if not self.can_sample(length):
             raise RuntimeError(f"replay holds no sequence of length {length} yet ({len(self)} steps)")
         self._enqueue_online(length)
@@ -126,6 +141,7 @@ class SequenceReplay:
             (np.asarray(starts)[:, None] + np.arange(length)[None]) % self.stream_length, device=self.device
         )
         batch = {k: v[env_idx, time_idx] for k, v in self.data.items()}
+        batch["is_last"] = mark_abandoned(batch["is_first"], batch["is_last"])
         return batch, (env_idx, time_idx)
 
     def write_latents(self, index: tuple[torch.Tensor, torch.Tensor], deter: torch.Tensor, stoch: torch.Tensor) -> None:

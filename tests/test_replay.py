@@ -107,3 +107,19 @@ def test_state_dict_round_trip():
     assert all(torch.equal(other.data[k], replay.data[k]) for k in replay.data)
     with pytest.raises(ValueError, match="does not match"):
         make_replay(capacity=40).load_state_dict(replay.state_dict())
+
+
+def test_step_before_every_is_first_is_last():
+    # Stream 0's first episode is abandoned after 5 steps (no is_last record), stream 1's ends
+    # properly; in every sampled sequence the step before an is_first is is_last.
+    replay = make_replay(capacity=40)
+    for t in range(12):
+        rec = record([t, 100 + t], first=[t in (0, 5), t in (0, 6)])
+        rec["is_last"] = torch.tensor([False, t == 5])
+        replay.add(rec)
+    batch, _ = replay.sample(64, 4)
+    before_first = batch["is_first"][:, 1:]
+    assert before_first.any()
+    assert batch["is_last"][:, :-1][before_first].all()
+    assert not batch["is_terminal"].any()
+    assert not replay.data["is_last"][0].any()  # marked in the batch, the record is unchanged
