@@ -54,6 +54,9 @@ def _fill_replay(model: DreamerV3, steps: int) -> None:
             is_first=torch.full((replay.n_envs,), t % 500 == 0),
             is_last=torch.zeros(replay.n_envs, dtype=torch.bool),
             is_terminal=torch.zeros(replay.n_envs, dtype=torch.bool),
+            # Zero latents: what the update costs does not depend on their values.
+            deter=torch.zeros(replay.n_envs, replay.data["deter"].shape[-1]),
+            stoch=torch.zeros(replay.n_envs, replay.data["stoch"].shape[-1]),
         )
         replay.add(record)
 

@@ -24,6 +24,7 @@ from sb3_dreamer.policies import DreamerPolicy, MlpPolicy, MultiInputPolicy, Rec
 from sb3_dreamer.presets import DreamerConfig
 from sb3_dreamer.replay import SequenceReplay
 from sb3_dreamer.update import DreamerUpdate, LossScales
+from sb3_dreamer.world_model import Latent
 
 SelfDreamerV3 = TypeVar("SelfDreamerV3", bound="DreamerV3")
 
@@ -192,8 +193,8 @@ class DreamerV3(BaseAlgorithm):
         action, self._latent = policy.act(obs, self._latent, self._prev_action, is_first)
         if action_noise > 0.0 and not policy.discrete:
             action = (action + action_noise * torch.randn_like(action)).clamp(-1.0, 1.0)
-        record = dict(obs, action=action, is_first=is_first,
-                      is_last=torch.zeros_like(is_first), is_terminal=torch.zeros_like(is_first))
+        record = dict(obs, action=action, is_first=is_first, is_last=torch.zeros_like(is_first),
+                      is_terminal=torch.zeros_like(is_first), **self._latent_record(self._latent))
         if store_reward:
             record["reward"] = torch.as_tensor(self._last_reward, device=self.device)
         replay.add(record)
@@ -204,7 +205,7 @@ class DreamerV3(BaseAlgorithm):
             raise ValueError(f"the env returned a non-finite reward: {rewards}")
         ended = np.flatnonzero(dones)
         if len(ended):
-            self._store_terminals(replay, ended, rewards, infos, store_reward)
+            self._store_terminals(replay, ended, rewards, infos, store_reward, action)
         self._prev_action = action
         self._last_reward = np.where(dones, 0.0, rewards).astype(np.float32) if store_reward else self._last_reward
         self._last_obs = new_obs
@@ -212,8 +213,9 @@ class DreamerV3(BaseAlgorithm):
         return rewards, dones, infos
 
     def _store_terminals(self, replay: SequenceReplay, ended: np.ndarray, rewards: np.ndarray,
-                         infos: list[dict], store_reward: bool) -> None:
-        """Append the last observation of every finished episode as its own ``is_last`` record."""
+                         infos: list[dict], store_reward: bool, action: torch.Tensor) -> None:
+        """Append the last observation of every finished episode as its own ``is_last`` record,
+        with its posterior after ``action``, the last one taken."""
         policy = self.policy
         finals = [infos[i]["terminal_observation"] for i in ended]
         if isinstance(finals[0], dict):
@@ -221,8 +223,12 @@ class DreamerV3(BaseAlgorithm):
         else:
             final_obs = np.stack(finals)
         record = policy.obs_as_tensors(final_obs)
-        terminal = np.array([not infos[i].get("TimeLimit.truncated", False) for i in ended])
+        rows = torch.as_tensor(ended, device=self.device)
         n = len(ended)
+        before = Latent(self._latent.deter[rows], self._latent.stoch[rows])
+        latent = policy.observe(record, before, action[rows], torch.zeros(n, dtype=torch.bool, device=self.device))
+        record.update(self._latent_record(latent))
+        terminal = np.array([not infos[i].get("TimeLimit.truncated", False) for i in ended])
         record.update(
             action=torch.zeros(n, policy.action_dim, device=self.device),
             is_first=torch.zeros(n, dtype=torch.bool, device=self.device),
@@ -232,6 +238,11 @@ class DreamerV3(BaseAlgorithm):
         if store_reward:
             record["reward"] = torch.as_tensor(rewards[ended], device=self.device)
         replay.add(record, ended)
+
+    @staticmethod
+    def _latent_record(latent: Latent) -> dict[str, torch.Tensor]:
+        """The replay columns of a posterior latent: ``deter`` and the flattened one-hot ``stoch``."""
+        return {"deter": latent.deter, "stoch": latent.stoch.flatten(-2)}
 
     # ----- training ----------------------------------------------------------------------------
 

@@ -147,6 +147,20 @@ class DreamerPolicy(BasePolicy):
         return np.shape(observation) == self.observation_space.shape
 
     @torch.no_grad()
+    def observe(
+        self,
+        obs: dict[str, torch.Tensor],
+        state: Latent,
+        prev_action: torch.Tensor,
+        is_first: torch.Tensor,
+        deterministic: bool = False,
+    ) -> Latent:
+        """One posterior update per env: the latent that :meth:`act` acts on and the replay stores."""
+        wm = self.world_model
+        state, _ = wm.rssm.observe_step(state, prev_action, wm.encoder(obs), is_first, sample=not deterministic)
+        return state
+
+    @torch.no_grad()
     def act(
         self,
         obs: dict[str, torch.Tensor],
@@ -156,9 +170,7 @@ class DreamerPolicy(BasePolicy):
         deterministic: bool = False,
     ) -> tuple[torch.Tensor, Latent]:
         """One posterior update and one action (normalised: [-1, 1] Box or one-hot) per env."""
-        wm = self.world_model
-        tokens = wm.encoder(obs)
-        state, _ = wm.rssm.observe_step(state, prev_action, tokens, is_first, sample=not deterministic)
+        state = self.observe(obs, state, prev_action, is_first, deterministic)
         action = self.actor.sample(state.features(), deterministic=deterministic)
         if not self.discrete:
             action = action.clamp(-1.0, 1.0)

@@ -3,8 +3,10 @@
 Each record is one time step of one environment: its observation, the action then taken, the
 reward that arrived with the observation, the ``is_first``/``is_last``/``is_terminal`` flags, and
 the latest posterior latent computed for it (DreamerV3's replay context: a training sequence
-starts from the stored latent of its first step). Storage is torch tensors on the training
-device; only the small index arrays of a batch are built on the host.
+starts from the stored latent of its first step). As in the official agent, a record arrives with
+the posterior computed while acting, and each update that trains on it writes its posterior back.
+Storage is torch tensors on the training device; only the small index arrays of a batch are built
+on the host.
 
 Sampling is uniform over every stored sequence, after an online queue: each newly completed
 stretch of ``length - 1`` steps is trained on once as soon as it exists.
@@ -80,13 +82,14 @@ class SequenceReplay:
     def add(self, record: dict[str, torch.Tensor], env_ids: np.ndarray | None = None) -> None:
         """Append one record to each stream in ``env_ids`` (all streams when None).
 
-        ``record`` holds every observation key, ``action``, the flags, and ``reward`` when this
-        replay stores rewards; each tensor has the rows of ``env_ids`` in order.
+        ``record`` holds every observation key, ``action``, the flags, the posterior latent of the
+        step (``deter`` and the flattened one-hot ``stoch``), and ``reward`` when this replay stores
+        rewards; each tensor has the rows of ``env_ids`` in order.
         """
         env_ids = np.arange(self.n_envs) if env_ids is None else np.asarray(env_ids, dtype=np.int64)
         if len(env_ids) == 0:
             return
-        expected = set(self.data) - {"deter", "stoch"}
+        expected = set(self.data)
         missing = sorted(expected - set(record))
         if missing:
             raise KeyError(f"replay record lacks {missing}")
@@ -96,8 +99,6 @@ class SequenceReplay:
         cols = torch.as_tensor(self.written[env_ids] % self.stream_length, device=self.device)
         for key in expected:
             self.data[key][rows, cols] = record[key].to(self.device, self.data[key].dtype)
-        self.data["deter"][rows, cols] = 0.0
-        self.data["stoch"][rows, cols] = 0.0
         self.written[env_ids] += 1
 
     def can_sample(self, length: int) -> bool:

@@ -101,7 +101,9 @@ def first_update(model: DreamerV3, rank: int, world: int) -> dict:
 def sampling_agreement(model: DreamerV3, rank: int) -> list[bool]:
     """``can_sample`` of a fresh shard as rank 0 holds a full sequence one step before rank 1."""
     replay = model._make_replay(1)
+    size = model.policy.model_size
     record = {"observation": torch.zeros(1, 2), "action": torch.zeros(1, 1), "reward": torch.zeros(1),
+              "deter": torch.zeros(1, size.deter), "stoch": torch.zeros(1, size.stoch * size.classes),
               **{flag: torch.zeros(1, dtype=torch.bool) for flag in ("is_first", "is_last", "is_terminal")}}
     answers = []
     for step in range(LENGTH + 1):

@@ -4,7 +4,10 @@ import numpy as np
 import pytest
 import torch
 
+from sb3_dreamer import DreamerV3
 from sb3_dreamer.replay import SequenceReplay
+from tests.conftest import TEST_KWARGS
+from tests.toy_envs import PointReach
 
 
 def make_replay(capacity=20, n_envs=2, with_reward=True):
@@ -20,6 +23,8 @@ def record(values, first=None, with_reward=True):
         "is_first": torch.tensor(first if first is not None else [False] * n),
         "is_last": torch.zeros(n, dtype=torch.bool),
         "is_terminal": torch.zeros(n, dtype=torch.bool),
+        "deter": torch.ones(n, 3),
+        "stoch": torch.ones(n, 4),
     }
     if with_reward:
         rec["reward"] = torch.tensor(values, dtype=torch.float32)
@@ -123,3 +128,22 @@ def test_step_before_every_is_first_is_last():
     assert batch["is_last"][:, :-1][before_first].all()
     assert not batch["is_terminal"].any()
     assert not replay.data["is_last"][0].any()  # marked in the batch, the record is unchanged
+
+
+def test_every_acted_step_is_stored_with_its_posterior():
+    # Before any update has written latents back, each record (terminal ones too) holds the
+    # posterior computed while acting, so no sampled sequence starts from an all-zero latent:
+    # stoch is one-hot, and deter is non-zero past an episode's first step (at init a first
+    # step's deter is exactly zero, the zero-bias core's output from the zero state).
+    model = DreamerV3("MlpPolicy", PointReach(), seed=0, **{**TEST_KWARGS, "learning_starts": 10_000})
+    model.learn(70)  # three and a half 20-step episodes, no update
+    replay, size = model.replay_buffer, model.policy.model_size
+    assert model._n_updates == 0 and len(replay) == 73
+    data = {k: v[0, :73] for k, v in replay.data.items()}
+    stoch = data["stoch"].reshape(73, size.stoch, size.classes)
+    torch.testing.assert_close(stoch, stoch.round().clamp(0, 1))  # one-hot up to straight-through rounding
+    torch.testing.assert_close(stoch.sum(-1), torch.ones(73, size.stoch))
+    assert torch.equal(data["deter"].abs().sum(-1) > 0, ~data["is_first"])
+    for _ in range(4):
+        batch, _ = replay.sample(16, 33)
+        torch.testing.assert_close(batch["stoch"][:, 0].sum(-1), torch.full((16,), float(size.stoch)))
