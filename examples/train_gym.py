@@ -44,6 +44,9 @@ def main() -> None:
         kwargs["size"] = args.size
     if args.learning_rate:
         kwargs["learning_rate"] = args.learning_rate
+    # The replay is allocated up front: no more than the run can fill (a record per step and per
+    # episode end), so that the paper preset's 5 M steps (13 GiB at size1m) fit a short CPU run.
+    kwargs["buffer_size"] = min(kwargs.get("buffer_size", 1_000_000), 2 * args.steps)
     model = DreamerV3("MlpPolicy", gym.make(args.env), device=args.device, seed=args.seed, verbose=1,
                       compile=args.compile, **kwargs)
     start = time.perf_counter()

@@ -93,8 +93,19 @@ class DreamerConfig:
 
 
 #: The paper's recipe as constructor arguments of :class:`~sb3_dreamer.DreamerV3`; size1m is
-#: what the official code uses for proprioceptive control.
-PAPER: dict = dict(size="size1m", batch_size=16, batch_length=64, train_ratio=32.0)
+#: what the official code uses for proprioceptive control (its ``dmc_proprio`` preset).
+#:   - ``train_ratio=32`` is the paper's number, kept as stated. It is also the official default,
+#:     and it is not out of line with the official proprio runs at ratio 1024: at 16 x 64 batches,
+#:     the paper's 20 M steps at ratio 32 are 20e6 * 32 / 1024 = 625 K updates, the same order as
+#:     ``dmc_proprio``'s 1.1 M steps at ratio 1024 (1.1 M updates). 512 worlds make data cheap, so
+#:     the same compute is spread over ~18x more, more diverse data, each step replayed 32 times.
+#:   - ``buffer_size=5_000_000`` is the official ``replay.size``; the paper states no replay size
+#:     and runs DreamerV3 as published. At 20 M steps it holds the last quarter of the data (the
+#:     constructor's 1 M default, the last 5%). Our replay lives on the training device in float32
+#:     with its latents: 2.8 KB per step at size1m (45 observation and 12 action dims; 13 GiB for
+#:     5 M steps) but 10.5 KB at size12m (49 GiB), so with larger sizes pass ``buffer_size``
+#:     yourself or split it over GPUs (data-parallel shards hold ``buffer_size / world_size``).
+PAPER: dict = dict(size="size1m", batch_size=16, batch_length=64, train_ratio=32.0, buffer_size=5_000_000)
 
 #: For CPUs, tests and quick demos: ``DreamerV3("MlpPolicy", env, **presets.CPU)``. Each
 #: departure from the recipe, with its cost:
