@@ -147,3 +147,15 @@ def test_every_acted_step_is_stored_with_its_posterior():
     for _ in range(4):
         batch, _ = replay.sample(16, 33)
         torch.testing.assert_close(batch["stoch"][:, 0].sum(-1), torch.full((16,), float(size.stoch)))
+
+
+def test_a_new_learn_ends_the_abandoned_episode():
+    # learn() resets the env: the episode cut at step 50 has no is_last record of its own.
+    model = DreamerV3("MlpPolicy", PointReach(), seed=0, **{**TEST_KWARGS, "learning_starts": 10_000})
+    model.learn(50)
+    model.learn(30)
+    replay = model.replay_buffer
+    assert not replay.data["is_last"][0, 51] and replay.data["is_first"][0, 52]  # 50 steps + 2 episode ends
+    batch, _ = replay.sample(64, 16)
+    before_first = batch["is_first"][:, 1:]
+    assert before_first.any() and batch["is_last"][:, :-1][before_first].all()
