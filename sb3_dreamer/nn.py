@@ -12,13 +12,14 @@ _TRUNC_STD = 0.87962566103423978
 
 
 def trunc_normal_fan_in_(weight: torch.Tensor, fan_in: int, scale: float = 1.0) -> torch.Tensor:
-    """Initialise ``weight`` with variance ``scale / fan_in`` from a normal truncated at 2 sigma.
+    """Initialise ``weight`` with std ``scale / sqrt(fan_in)`` from a normal truncated at 2 sigma.
 
-    ``scale`` is the official recipe's ``outscale``: 0 gives zeros (reward and critic outputs).
+    ``scale`` is the official recipe's ``outscale``, which multiplies the weights (so the std, not
+    the variance): 0 gives zeros (reward and critic outputs), 0.01 the actor's small outputs.
     """
     if scale == 0.0:
         return nn.init.zeros_(weight)
-    std = math.sqrt(scale / fan_in) / _TRUNC_STD
+    std = scale / math.sqrt(fan_in) / _TRUNC_STD
     return nn.init.trunc_normal_(weight, 0.0, std, -2.0 * std, 2.0 * std)
 
 
@@ -73,7 +74,9 @@ class BlockLinear(nn.Module):
     """A block-diagonal dense layer: ``blocks`` independent Linear maps over equal slices.
 
     This is the recurrent core of the 2025 RSSM: a GRU whose hidden state is split into blocks
-    keeps its width with ``blocks`` times fewer weights and FLOPs.
+    keeps its width with ``blocks`` times fewer weights and FLOPs. The weights are initialised with
+    the full ``in_features`` as fan-in, as the official ``BlockLinear`` does (its fan-in counts the
+    blocks too), not the ``in_features // blocks`` that each output actually sees.
     """
 
     def __init__(self, in_features: int, out_features: int, blocks: int) -> None:
@@ -83,7 +86,7 @@ class BlockLinear(nn.Module):
         self.blocks = blocks
         self.weight = nn.Parameter(torch.empty(blocks, in_features // blocks, out_features // blocks))
         self.bias = nn.Parameter(torch.zeros(out_features))
-        trunc_normal_fan_in_(self.weight, in_features // blocks)
+        trunc_normal_fan_in_(self.weight, in_features)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return block_matmul(x, self.weight) + self.bias

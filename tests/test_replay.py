@@ -4,7 +4,10 @@ import numpy as np
 import pytest
 import torch
 
+from sb3_dreamer import DreamerV3
 from sb3_dreamer.replay import SequenceReplay
+from tests.conftest import TEST_KWARGS
+from tests.toy_envs import PointReach
 
 
 def make_replay(capacity=20, n_envs=2, with_reward=True):
@@ -20,6 +23,8 @@ def record(values, first=None, with_reward=True):
         "is_first": torch.tensor(first if first is not None else [False] * n),
         "is_last": torch.zeros(n, dtype=torch.bool),
         "is_terminal": torch.zeros(n, dtype=torch.bool),
+        "deter": torch.ones(n, 3),
+        "stoch": torch.ones(n, 4),
     }
     if with_reward:
         rec["reward"] = torch.tensor(values, dtype=torch.float32)
@@ -107,3 +112,50 @@ def test_state_dict_round_trip():
     assert all(torch.equal(other.data[k], replay.data[k]) for k in replay.data)
     with pytest.raises(ValueError, match="does not match"):
         make_replay(capacity=40).load_state_dict(replay.state_dict())
+
+
+def test_step_before_every_is_first_is_last():
+    # Stream 0's first episode is abandoned after 5 steps (no is_last record), stream 1's ends
+    # properly; in every sampled sequence the step before an is_first is is_last.
+    replay = make_replay(capacity=40)
+    for t in range(12):
+        rec = record([t, 100 + t], first=[t in (0, 5), t in (0, 6)])
+        rec["is_last"] = torch.tensor([False, t == 5])
+        replay.add(rec)
+    batch, _ = replay.sample(64, 4)
+    before_first = batch["is_first"][:, 1:]
+    assert before_first.any()
+    assert batch["is_last"][:, :-1][before_first].all()
+    assert not batch["is_terminal"].any()
+    assert not replay.data["is_last"][0].any()  # marked in the batch, the record is unchanged
+
+
+def test_every_acted_step_is_stored_with_its_posterior():
+    # Before any update has written latents back, each record (terminal ones too) holds the
+    # posterior computed while acting, so no sampled sequence starts from an all-zero latent:
+    # stoch is one-hot, and deter is non-zero past an episode's first step (at init a first
+    # step's deter is exactly zero, the zero-bias core's output from the zero state).
+    model = DreamerV3("MlpPolicy", PointReach(), seed=0, **{**TEST_KWARGS, "learning_starts": 10_000})
+    model.learn(70)  # three and a half 20-step episodes, no update
+    replay, size = model.replay_buffer, model.policy.model_size
+    assert model._n_updates == 0 and len(replay) == 73
+    data = {k: v[0, :73] for k, v in replay.data.items()}
+    stoch = data["stoch"].reshape(73, size.stoch, size.classes)
+    torch.testing.assert_close(stoch, stoch.round().clamp(0, 1))  # one-hot up to straight-through rounding
+    torch.testing.assert_close(stoch.sum(-1), torch.ones(73, size.stoch))
+    assert torch.equal(data["deter"].abs().sum(-1) > 0, ~data["is_first"])
+    for _ in range(4):
+        batch, _ = replay.sample(16, 33)
+        torch.testing.assert_close(batch["stoch"][:, 0].sum(-1), torch.full((16,), float(size.stoch)))
+
+
+def test_a_new_learn_ends_the_abandoned_episode():
+    # learn() resets the env: the episode cut at step 50 has no is_last record of its own.
+    model = DreamerV3("MlpPolicy", PointReach(), seed=0, **{**TEST_KWARGS, "learning_starts": 10_000})
+    model.learn(50)
+    model.learn(30)
+    replay = model.replay_buffer
+    assert not replay.data["is_last"][0, 51] and replay.data["is_first"][0, 52]  # 50 steps + 2 episode ends
+    batch, _ = replay.sample(64, 16)
+    before_first = batch["is_first"][:, 1:]
+    assert before_first.any() and batch["is_last"][:, :-1][before_first].all()
