@@ -15,6 +15,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
+from sb3_dreamer.validation import check_int, check_real
 from sb3_dreamer.world_model import WorldModel
 
 #: Names of the world-model losses a FreezePolicy may scale.
@@ -38,16 +39,19 @@ class FreezePolicy:
     losses: Mapping[str, float] = field(default_factory=lambda: dict(KL_LOSSES))
 
     def __post_init__(self) -> None:
+        if isinstance(self.trainable, str) or not all(isinstance(p, str) for p in self.trainable):
+            raise TypeError(f"trainable={self.trainable!r} must be a sequence of part names, e.g. "
+                            "('rssm.sequence_model',)")
+        if not isinstance(self.losses, Mapping):
+            raise TypeError(f"losses={self.losses!r} must be a mapping of loss name to scale")
         object.__setattr__(self, "trainable", tuple(self.trainable))
-        object.__setattr__(self, "losses", dict(self.losses))
+        object.__setattr__(self, "losses", {k: check_real(f"losses[{k!r}]", v, 0.0) for k, v in self.losses.items()})
         unknown = sorted(set(self.trainable) - set(WorldModel.PARTS))
         if unknown:
             raise ValueError(f"unknown world-model parts {unknown}; known: {list(WorldModel.PARTS)}")
         bad = sorted(set(self.losses) - set(WORLD_MODEL_LOSSES))
         if bad:
             raise ValueError(f"unknown world-model losses {bad}; known: {list(WORLD_MODEL_LOSSES)}")
-        if any(v < 0 for v in self.losses.values()):
-            raise ValueError(f"loss scales must be non-negative: {self.losses}")
 
     @classmethod
     def preset(cls, name: str) -> "FreezePolicy":
@@ -70,6 +74,8 @@ class FreezePolicy:
 
     @classmethod
     def resolve(cls, spec: "str | FreezePolicy") -> "FreezePolicy":
+        if not isinstance(spec, (str, FreezePolicy)):
+            raise TypeError(f"freeze={spec!r} must be a preset name or a FreezePolicy")
         return cls.preset(spec) if isinstance(spec, str) else spec
 
     def without_reward(self) -> "FreezePolicy":
@@ -109,22 +115,19 @@ class RewardFreeVecEnv(VecEnvWrapper):
 def control_dt(env: VecEnv) -> float | None:
     """Seconds of interaction per env step, from the env's ``control_dt``, or None if unknown."""
     direct = getattr(env, "control_dt", None)
-    if direct is not None:
-        return float(direct)
-    try:
-        return float(env.get_attr("control_dt", indices=[0])[0])
-    except (AttributeError, TypeError):
-        return None
+    if direct is None:
+        try:
+            direct = env.get_attr("control_dt", indices=[0])[0]
+        except (AttributeError, TypeError):
+            return None
+    return check_real("the env's control_dt", direct, 0.0, low_open=True)
 
 
 def steps_for(env: VecEnv, minutes: float | None, steps: int | None) -> int:
     """Env steps per world for ``minutes`` of interaction (``steps`` wins when given)."""
     if steps is not None:
-        if steps < 1:
-            raise ValueError(f"steps must be positive, got {steps}")
-        return int(steps)
-    if minutes is None or minutes <= 0:
-        raise ValueError(f"minutes must be positive, got {minutes}")
+        return check_int("steps", steps, 1)
+    minutes = check_real("minutes", minutes, 0.0, low_open=True)
     dt = control_dt(env)
     if dt is None:
         raise ValueError("the env exposes no control_dt, so minutes cannot become steps: pass steps= instead")

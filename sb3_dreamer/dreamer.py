@@ -18,14 +18,23 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.utils import check_for_correct_spaces, safe_mean
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_dreamer import files
 from sb3_dreamer.adaptation import FreezePolicy, RewardFreeVecEnv, steps_for
-
 from sb3_dreamer.policies import DreamerPolicy, MlpPolicy, MultiInputPolicy, RecurrentState
-from sb3_dreamer.presets import DreamerConfig
 from sb3_dreamer.replay import SequenceReplay
 from sb3_dreamer.update import DreamerUpdate, LossScales
+from sb3_dreamer.validation import (
+    check_adaptation_arguments,
+    check_capacity,
+    check_learn_arguments,
+    check_model_arguments,
+    make_config,
+)
 
 SelfDreamerV3 = TypeVar("SelfDreamerV3", bound="DreamerV3")
+
+#: Marks a file written by :meth:`DreamerV3.save_replay_buffer` (bump when its layout changes).
+REPLAY_FORMAT = "sb3_dreamer.replay/2"
 
 
 class DreamerV3(BaseAlgorithm):
@@ -51,6 +60,19 @@ class DreamerV3(BaseAlgorithm):
     policy_aliases = {"MlpPolicy": MlpPolicy, "MultiInputPolicy": MultiInputPolicy}
     policy: DreamerPolicy
 
+    #: What a run of ``learn`` changes besides the networks; adaptation puts all of it back.
+    _RUN_STATE = (
+        "env", "n_envs", "num_timesteps", "_total_timesteps", "_num_timesteps_at_start", "_episode_num",
+        "_n_updates", "_update_credit", "_train_metrics", "ep_info_buffer", "ep_success_buffer", "_logger",
+        "_custom_logger", "start_time", "_current_progress_remaining", "_last_episode_starts",
+        "_last_original_obs",
+    )
+    #: Keyword arguments ``load`` may override: the hyper-parameters that keep the saved shapes.
+    LOAD_OVERRIDES = (
+        "learning_rate", "train_ratio", "batch_size", "batch_length", "buffer_size", "learning_starts",
+        "cuda_graph", "amp", "compile", "tensorboard_log", "verbose", "seed", "dreamer_config",
+    )
+
     def __init__(
         self,
         policy: str | type[DreamerPolicy],
@@ -74,8 +96,6 @@ class DreamerV3(BaseAlgorithm):
         device: torch.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
-        if callable(learning_rate):
-            raise TypeError("DreamerV3 takes a constant learning rate; the recipe's warm-up is built in")
         super().__init__(
             policy,
             env,
@@ -89,16 +109,14 @@ class DreamerV3(BaseAlgorithm):
             seed=seed,
             supported_action_spaces=(spaces.Box, spaces.Discrete),
         )
-        if train_ratio <= 0 or batch_size < 1 or batch_length < 2:
-            raise ValueError(f"need train_ratio > 0, batch_size >= 1, batch_length >= 2; got "
-                             f"{train_ratio}, {batch_size}, {batch_length}")
         self.size = size
-        self.train_ratio = float(train_ratio)
+        self.train_ratio = train_ratio
         self.batch_size = batch_size
         self.batch_length = batch_length
-        self.buffer_size = int(buffer_size)
-        self.learning_starts = batch_size * batch_length if learning_starts is None else int(learning_starts)
-        self.dreamer_config = DreamerConfig().updated(**(config or {}))
+        self.buffer_size = buffer_size
+        self.learning_starts = batch_size * batch_length if learning_starts is None else learning_starts
+        self.dreamer_config = make_config(config)
+        self._update_credit = 0.0  # fractional updates owed; saved, so a resumed run keeps its cadence
         self.cuda_graph = cuda_graph
         self.amp = amp
         self.compile = compile
@@ -108,6 +126,7 @@ class DreamerV3(BaseAlgorithm):
     # ----- setup -------------------------------------------------------------------------------
 
     def _setup_model(self) -> None:
+        check_model_arguments(self)  # also covers the overrides and custom_objects of load
         self.set_random_seed(self.seed)
         self.policy = self.policy_class(
             self.observation_space,
@@ -120,7 +139,6 @@ class DreamerV3(BaseAlgorithm):
         self.replay_buffer = self._make_replay(self.n_envs)
         self._updater = self._make_updater(self.policy.optimizer, LossScales.from_config(self.policy))
         self._reset_acting_state(self.n_envs)
-        self._update_credit = 0.0
         self._train_metrics: dict[str, torch.Tensor] = {}
 
     def _make_updater(self, optimizer: torch.optim.Optimizer, scales: LossScales) -> DreamerUpdate:
@@ -135,8 +153,9 @@ class DreamerV3(BaseAlgorithm):
     def _replay_arguments(self, n_envs: int, with_reward: bool, capacity: int) -> dict[str, Any]:
         """Constructor arguments of a replay for this model's spaces and latents."""
         size = self.policy.model_size
+        check_capacity(capacity, n_envs, self.batch_length)
         return dict(
-            capacity=max(capacity, n_envs * (self.batch_length + 1)),
+            capacity=capacity,
             n_envs=n_envs,
             obs_dims=self.policy.obs_dims,
             action_dim=self.policy.action_dim,
@@ -153,8 +172,7 @@ class DreamerV3(BaseAlgorithm):
 
     def _excluded_save_params(self) -> list[str]:
         return super()._excluded_save_params() + [
-            "_updater", "_latent", "_prev_action", "_last_reward", "_train_metrics", "_update_credit",
-            "adaptation_replay",
+            "_updater", "_latent", "_prev_action", "_last_reward", "_train_metrics", "adaptation_replay",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
@@ -306,6 +324,7 @@ class DreamerV3(BaseAlgorithm):
         progress_bar: bool = False,
     ) -> SelfDreamerV3:
         """Collect ``total_timesteps`` env steps, training at ``train_ratio`` (SB3 semantics)."""
+        total_timesteps = check_learn_arguments(total_timesteps, log_interval, tb_log_name)
         total_timesteps, callback = self._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
@@ -340,6 +359,8 @@ class DreamerV3(BaseAlgorithm):
         the frozen reward head at ``train_ratio``; Gaussian ``action_noise`` is added to the
         normalised actions while collecting.
         """
+        check_adaptation_arguments(minutes, steps, train_ratio, world_model_lr, action_noise, log_interval,
+                                   tb_log_name)
         policy = FreezePolicy.resolve(freeze).without_reward()
         return self._adapt(env, minutes, steps, train_ratio, policy, world_model_lr, action_noise, callback,
                            progress_bar, log_interval, tb_log_name, reward_free=True)
@@ -361,6 +382,8 @@ class DreamerV3(BaseAlgorithm):
     ) -> SelfDreamerV3:
         """The privileged baseline: the same loop as :meth:`reward_free_adapt`, with rewards and
         (by default) the whole world model trainable at the reduced learning rate."""
+        check_adaptation_arguments(minutes, steps, train_ratio, world_model_lr, action_noise, log_interval,
+                                   tb_log_name)
         return self._adapt(env, minutes, steps, train_ratio, FreezePolicy.resolve(freeze), world_model_lr,
                            action_noise, callback, progress_bar, log_interval, tb_log_name, reward_free=False)
 
@@ -383,7 +406,7 @@ class DreamerV3(BaseAlgorithm):
         scales = dataclasses.replace(scales, **world_scales, repval=0.0 if reward_free else scales.repval)
         updater = self._make_updater(optimizer, scales)
         replay = self._make_replay(venv.num_envs, with_reward=not reward_free)
-        saved = (self.env, self.n_envs, self.num_timesteps, self._episode_num, self._update_credit)
+        saved = {name: self.__dict__[name] for name in self._RUN_STATE if name in self.__dict__}
         self.env, self.n_envs, self._last_obs, self._update_credit = venv, venv.num_envs, None, 0.0
         try:
             total, callback = self._setup_learn(per_world * venv.num_envs, callback, True, tb_log_name, progress_bar)
@@ -393,7 +416,9 @@ class DreamerV3(BaseAlgorithm):
                            store_reward=not reward_free, learning_starts=0)
         finally:
             policy.world_model.requires_grad_(True)
-            self.env, self.n_envs, self.num_timesteps, self._episode_num, self._update_credit = saved
+            for name in self._RUN_STATE:
+                self.__dict__.pop(name, None)
+            self.__dict__.update(saved)
             self._last_obs = None
             self._reset_acting_state(self.n_envs)
         self.adaptation_replay = replay
@@ -432,16 +457,72 @@ class DreamerV3(BaseAlgorithm):
             self.logger.record(f"train/{key}", float(value))
         self.logger.dump(step=self.num_timesteps)
 
-    # ----- replay persistence ------------------------------------------------------------------
+    # ----- persistence ------------------------------------------------------------------------
+
+    def save(self, path: str | pathlib.Path | io.BufferedIOBase, exclude=None, include=None) -> None:
+        """SB3's save, written atomically: a kill mid-save leaves the previous file intact."""
+        if not isinstance(path, (str, pathlib.Path)):
+            return super().save(path, exclude, include)
+        with files.atomic_write(files.zip_path(path)) as file:
+            super().save(file, exclude, include)
+        return None
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfDreamerV3],
+        path: str | pathlib.Path | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: torch.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfDreamerV3:
+        """SB3's load, after checking that ``path`` is a complete DreamerV3 zip.
+
+        ``kwargs`` may override the hyper-parameters in :attr:`LOAD_OVERRIDES`; they and
+        ``custom_objects`` are validated like constructor arguments.
+        """
+        unknown = sorted(set(kwargs) - set(cls.LOAD_OVERRIDES))
+        if unknown:
+            raise TypeError(f"load() got unknown overrides {unknown}; it accepts {list(cls.LOAD_OVERRIDES)}")
+        files.check_model_file(path)
+        model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        if "learning_rate" in kwargs:  # the loaded optimiser state carries the saved rate
+            for group in model.policy.optimizer.param_groups:
+                group["lr"] = model.learning_rate
+        return model
 
     def save_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
-        """Save the replay (all streams, with their latents) with ``torch.save``."""
-        torch.save(self.replay_buffer.state_dict(), path)
+        """Save the filled part of the replay (all streams, with their latents) and this model's
+        counters with ``torch.save``, atomically."""
+        state = {"format": REPLAY_FORMAT, "counters": self._counters(), "replay": self.replay_buffer.state_dict()}
+        if not isinstance(path, (str, pathlib.Path)):
+            torch.save(state, path)
+            return
+        with files.atomic_write(path) as file:
+            torch.save(state, file)
 
-    def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
-        """Load a replay saved by :meth:`save_replay_buffer`; its shapes must match this model."""
-        state = torch.load(path, map_location="cpu", weights_only=False)
-        n_envs = state["data"]["action"].shape[0]
-        if n_envs != self.replay_buffer.n_envs:
-            self.replay_buffer = self._make_replay(n_envs)
-        self.replay_buffer.load_state_dict(state)
+    def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, check_counters: bool = True) -> None:
+        """Load a replay saved by :meth:`save_replay_buffer` into this model's replay.
+
+        Its env streams, capacity and fields must match this model's. With ``check_counters``, a
+        model that has already trained (``num_timesteps > 0``) only takes the replay saved with
+        it: one saved at other counters comes from another checkpoint and is refused.
+        """
+        state = files.load_torch_file(path, "replay file")
+        name = f"'{path}'" if isinstance(path, (str, pathlib.Path)) else repr(path)
+        if not isinstance(state, dict) or state.get("format") != REPLAY_FORMAT:
+            raise ValueError(f"replay file {name} was not written by DreamerV3.save_replay_buffer")
+        saved, mine = state["counters"], self._counters()
+        if check_counters and self.num_timesteps > 0 and saved != mine:
+            raise ValueError(f"replay file {name} was saved at {saved}, but this model is at {mine}: the two come "
+                             "from different checkpoints (pass check_counters=False to load it anyway)")
+        try:
+            self.replay_buffer.load_state_dict(state["replay"])
+        except ValueError as error:
+            raise ValueError(f"replay file {name} does not fit this model: {error}") from error
+
+    def _counters(self) -> dict[str, int]:
+        """The counters that tie a replay file to the model zip saved with it."""
+        return {"num_timesteps": int(self.num_timesteps), "n_updates": int(self._n_updates)}

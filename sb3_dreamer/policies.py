@@ -170,7 +170,7 @@ class DreamerPolicy(BasePolicy):
         if not np.isfinite(action).all():
             raise FloatingPointError("the actor produced NaN or inf actions; training has diverged")
         if self.discrete:
-            return action.argmax(-1)
+            return action.argmax(-1) + int(self.action_space.start)
         low, high = self.action_space.low, self.action_space.high
         return (low + 0.5 * (action + 1.0) * (high - low)).astype(self.action_space.dtype)
 
@@ -178,9 +178,10 @@ class DreamerPolicy(BasePolicy):
         """Env actions -> normalised agent actions; out-of-range or non-finite values are errors."""
         action = np.asarray(action)
         if self.discrete:
-            index = action.reshape(-1).astype(np.int64)
+            start = int(self.action_space.start)
+            index = action.reshape(-1).astype(np.int64) - start
             if (index < 0).any() or (index >= self.action_dim).any():
-                raise ValueError(f"discrete action out of range [0, {self.action_dim}): {index}")
+                raise ValueError(f"discrete action out of range [{start}, {start + self.action_dim}): {index + start}")
             return np.eye(self.action_dim, dtype=np.float32)[index]
         action = action.reshape(-1, self.action_dim).astype(np.float32)
         if not np.isfinite(action).all():

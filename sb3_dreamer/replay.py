@@ -135,20 +135,33 @@ class SequenceReplay:
         self.data["stoch"][env_idx, time_idx] = stoch.detach().flatten(-2).to(self.data["stoch"].dtype)
 
     def state_dict(self) -> dict:
+        """The filled part of every stream (up to the furthest write) and the sampling state, as
+        plain tensors and numbers (``torch.load(..., weights_only=True)`` reads it back)."""
+        filled = int(min(self.written.max(initial=0), self.stream_length))
         return {
-            "data": {k: v.cpu() for k, v in self.data.items()},
-            "written": self.written.copy(),
-            "online": list(self._online),
-            "online_next": self._online_next.copy(),
+            "n_envs": self.n_envs,
+            "stream_length": self.stream_length,
+            "data": {k: v[:, :filled].to("cpu", copy=True) for k, v in self.data.items()},
+            "written": torch.tensor(self.written),
+            "online": torch.as_tensor(list(self._online), dtype=torch.int64).reshape(-1, 2),
+            "online_next": torch.tensor(self._online_next),
+            "rng": self._rng.bit_generator.state,
         }
 
     def load_state_dict(self, state: dict) -> None:
-        shapes = {k: tuple(v.shape) for k, v in self.data.items()}
-        given = {k: tuple(v.shape) for k, v in state["data"].items()}
+        """Restore a :meth:`state_dict` of a replay with the same streams, capacity and fields."""
+        if (state["n_envs"], state["stream_length"]) != (self.n_envs, self.stream_length):
+            raise ValueError(f"it holds {state['n_envs']} env streams of {state['stream_length']} steps; this "
+                             f"replay has {self.n_envs} streams of {self.stream_length} (buffer_size "
+                             f"{self.capacity}); make the model with the same number of envs and buffer_size")
+        shapes = {k: tuple(v.shape[2:]) for k, v in self.data.items()}
+        given = {k: tuple(v.shape[2:]) for k, v in state["data"].items()}
         if shapes != given:
-            raise ValueError(f"replay buffer does not match this model: expected {shapes}, got {given}")
+            raise ValueError(f"its fields {given} differ from this replay's {shapes}")
         for k, v in state["data"].items():
-            self.data[k].copy_(v.to(self.device))
-        self.written = np.asarray(state["written"], dtype=np.int64).copy()
-        self._online = deque(tuple(x) for x in state["online"])
-        self._online_next = np.asarray(state["online_next"], dtype=np.int64).copy()
+            self.data[k].zero_()
+            self.data[k][:, : v.shape[1]] = v.to(self.device)
+        self.written = state["written"].numpy().astype(np.int64)
+        self._online = deque((int(env), int(start)) for env, start in state["online"].tolist())
+        self._online_next = state["online_next"].numpy().astype(np.int64)
+        self._rng.bit_generator.state = state["rng"]

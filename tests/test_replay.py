@@ -105,5 +105,21 @@ def test_state_dict_round_trip():
     other = make_replay()
     other.load_state_dict(replay.state_dict())
     assert all(torch.equal(other.data[k], replay.data[k]) for k in replay.data)
-    with pytest.raises(ValueError, match="does not match"):
+    # The sampling state comes along: both replays now draw the same batches.
+    for _ in range(3):
+        assert torch.equal(replay.sample(2, 3)[1][1], other.sample(2, 3)[1][1])
+    with pytest.raises(ValueError, match="2 env streams of 10 steps"):
         make_replay(capacity=40).load_state_dict(replay.state_dict())
+
+
+def test_state_dict_holds_only_the_filled_part():
+    replay = make_replay(capacity=2000)
+    for t in range(6):
+        replay.add(record([t, 100 + t]))
+    replay.add(record([7]), np.array([1]))
+    state = replay.state_dict()
+    assert all(v.shape[:2] == (2, 7) for v in state["data"].values())
+    other = make_replay(capacity=2000)
+    other.add(record([-1, -1]))
+    other.load_state_dict(state)
+    assert all(torch.equal(other.data[k], replay.data[k]) for k in replay.data)
