@@ -28,18 +28,18 @@ def _interval(low: float, high: float, low_open: bool, high_open: bool) -> str:
         return f"{'>' if low_open else '>='} {low:g}"
     if low == -INF:
         return f"{'<' if high_open else '<='} {high:g}"
-    return f"{'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+    return f"in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
 
 
 def check_real(name: str, value: Any, low: float = -INF, high: float = INF, *, low_open: bool = False,
                high_open: bool = False) -> float:
     """``value`` as a finite float in the interval; ``low_open``/``high_open`` exclude the ends."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name}={value!r} must be a real number in {_interval(low, high, low_open, high_open)}")
+        raise TypeError(f"{name}={value!r} must be a real number {_interval(low, high, low_open, high_open)}")
     value = float(value)
     inside = (value > low if low_open else value >= low) and (value < high if high_open else value <= high)
     if not math.isfinite(value) or not inside:
-        raise ValueError(f"{name}={value!r} is out of range: need a finite number in "
+        raise ValueError(f"{name}={value!r} is out of range: need a finite number "
                          f"{_interval(low, high, low_open, high_open)}")
     return value
 
@@ -48,9 +48,9 @@ def check_int(name: str, value: Any, low: int = 0, high: float = INF) -> int:
     """``value`` as an int in ``[low, high]``; integral floats such as ``1e5`` are accepted."""
     integral = isinstance(value, numbers.Integral) or (isinstance(value, numbers.Real) and float(value).is_integer())
     if isinstance(value, bool) or not integral:
-        raise TypeError(f"{name}={value!r} must be an integer in {_interval(low, high, False, False)}")
+        raise TypeError(f"{name}={value!r} must be an integer {_interval(low, high, False, False)}")
     if not low <= value <= high:
-        raise ValueError(f"{name}={value!r} is out of range: need an integer in {_interval(low, high, False, False)}")
+        raise ValueError(f"{name}={value!r} is out of range: need an integer {_interval(low, high, False, False)}")
     return int(value)
 
 
