@@ -9,7 +9,7 @@ import io
 import json
 import os
 import pathlib
-import tempfile
+import uuid
 import zipfile
 from collections.abc import Iterator
 from typing import BinaryIO
@@ -44,7 +44,8 @@ def atomic_write(path: str | pathlib.Path) -> Iterator[BinaryIO]:
     """
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, temp = tempfile.mkstemp(dir=path.parent, prefix=f"{TEMP_PREFIX}{path.name}.", suffix=TEMP_SUFFIX)
+    temp = path.parent / f"{TEMP_PREFIX}{path.name}.{uuid.uuid4().hex[:12]}{TEMP_SUFFIX}"
+    fd = os.open(temp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # the umask applies, as to open()
     try:
         with os.fdopen(fd, "wb") as file:
             yield file
