@@ -6,6 +6,13 @@
 
 Under torchrun each GPU steps ``--envs / N`` worlds and the update is data-parallel
 (``sb3_dreamer.distributed``); ``--steps``, ``--envs`` and the batch keep their single-GPU meaning.
+
+With ``--checkpoint-every N`` the run saves a complete checkpoint (model, optimiser, return
+statistics and counters; the replay too with ``--checkpoint-replay``) every N steps into
+``--run-dir``, and ``--resume`` continues a killed run from its newest complete checkpoint:
+
+    python examples/pretrain.py --preset quick --checkpoint-every 500 --checkpoint-replay
+    python examples/pretrain.py --preset quick --checkpoint-every 500 --checkpoint-replay --resume
 """
 
 from __future__ import annotations
@@ -13,14 +20,17 @@ from __future__ import annotations
 import argparse
 import pathlib
 import time
+from typing import Any
 
 import torch.distributed as dist
 from gymnasium import spaces
 from protocol import PROTOCOLS, Protocol, select_protocol
+from stable_baselines3.common.vec_env import VecEnv
 from tasks import DEGRADATIONS, make_env
 
 from sb3_dreamer import DreamerV3
-from sb3_dreamer.distributed import DataParallelDreamerV3, init_distributed
+from sb3_dreamer.checkpoint import CheckpointEvery, RunFolder
+from sb3_dreamer.distributed import DataParallelDreamerV3, DistributedContext, init_distributed
 
 
 def policy_for(space: spaces.Space) -> str:
@@ -28,22 +38,56 @@ def policy_for(space: spaces.Space) -> str:
     return "MultiInputPolicy" if isinstance(space, spaces.Dict) else "MlpPolicy"
 
 
-def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int, broken: bool = False,
-             device: str = "auto", tensorboard_log: str | None = None, progress_bar: bool = False) -> DreamerV3:
-    """A DreamerV3 trained for ``steps`` env steps on ``task`` (the broken robot when ``broken``:
-    the paper's agent retrained from scratch); data-parallel over ``num_envs`` worlds under torchrun."""
-    context = init_distributed(device)
-    if num_envs % context.world_size:
-        raise ValueError(f"{num_envs} worlds do not split evenly over {context.world_size} ranks")
-    env = make_env(task, broken=broken, num_envs=num_envs // context.world_size, seed=seed + context.rank,
-                   device=context.device)
-    model = DataParallelDreamerV3(policy_for(env.observation_space), env, seed=seed, device=context.device,
-                                  tensorboard_log=tensorboard_log, **protocol.model)
-    model.learn(steps, progress_bar=progress_bar)
+def resume(run: RunFolder, env: VecEnv, context: DistributedContext, settings: dict[str, Any],
+           tensorboard_log: str | None) -> DreamerV3 | None:
+    """The model of ``run``'s newest complete checkpoint, or None when it has none; a run started
+    with other settings is refused."""
+    checkpoint = run.latest()
+    if checkpoint is None:
+        return None
+    if checkpoint.metadata != settings:
+        raise ValueError(f"run folder {run.folder} was started with {checkpoint.metadata}; this run asks for "
+                         f"{settings}: resume it with those settings or pick another --run-dir")
+    model = checkpoint.load(env, cls=DataParallelDreamerV3, device=context.device, tensorboard_log=tensorboard_log)
+    if context.is_main:
+        print(f"resumed from {checkpoint.folder} at {model.num_timesteps} steps")
     return model
 
 
-def main(argv: list[str] | None = None) -> None:
+def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int, broken: bool = False,
+             device: str = "auto", tensorboard_log: str | None = None, progress_bar: bool = False,
+             run: RunFolder | None = None, checkpoint_every: int = 0, checkpoint_replay: bool = False,
+             resume_run: bool = False) -> DreamerV3:
+    """A DreamerV3 trained for ``steps`` env steps on ``task`` (the broken robot when ``broken``:
+    the paper's agent retrained from scratch); data-parallel over ``num_envs`` worlds under torchrun.
+
+    With ``checkpoint_every`` it checkpoints into ``run`` (rank 0 writes); with ``resume_run`` it
+    continues from ``run``'s newest complete checkpoint, if there is one, up to ``steps``.
+    """
+    context = init_distributed(device)
+    if num_envs % context.world_size:
+        raise ValueError(f"{num_envs} worlds do not split evenly over {context.world_size} ranks")
+    if (checkpoint_every or resume_run) and run is None:
+        raise ValueError("checkpoints and resuming need a run folder (run=RunFolder(...))")
+    env = make_env(task, broken=broken, num_envs=num_envs // context.world_size, seed=seed + context.rank,
+                   device=context.device)
+    settings = {"task": task, "envs": num_envs, "seed": seed, "broken": broken}
+    model = resume(run, env, context, settings, tensorboard_log) if resume_run else None
+    resumed = model is not None
+    if not resumed:
+        if run is not None and run.latest() is not None:
+            raise FileExistsError(f"run folder {run.folder} already holds checkpoints: pass --resume to continue "
+                                  "that run, or choose another --run-dir")
+        model = DataParallelDreamerV3(policy_for(env.observation_space), env, seed=seed, device=context.device,
+                                      tensorboard_log=tensorboard_log, **protocol.model)
+    callback = (CheckpointEvery(run, checkpoint_every, replay=checkpoint_replay, metadata=settings)
+                if checkpoint_every else None)
+    model.learn(max(steps - model.num_timesteps, 0), callback=callback, reset_num_timesteps=not resumed,
+                progress_bar=progress_bar)
+    return model
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--preset", choices=sorted(PROTOCOLS), default="quick")
     parser.add_argument("--task", choices=sorted(DEGRADATIONS), help="default: the preset's first task")
@@ -54,14 +98,31 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("pretrained"), help="checkpoint path (.zip)")
     parser.add_argument("--tensorboard-log", help="TensorBoard log directory")
     parser.add_argument("--progress-bar", action="store_true")
+    parser.add_argument("--checkpoint-every", type=int, default=0, metavar="N",
+                        help="save a checkpoint every N env steps (over all worlds) into --run-dir; 0: never")
+    parser.add_argument("--checkpoint-replay", action="store_true",
+                        help="include the replay in checkpoints (one device only), so a resumed run keeps its data")
+    parser.add_argument("--run-dir", type=pathlib.Path, help="checkpoint folder (default: <out>_run beside --out)")
+    parser.add_argument("--resume", action="store_true", help="continue from the newest complete checkpoint in --run-dir")
     args = parser.parse_args(argv)
+    if args.checkpoint_every < 0:
+        parser.error(f"--checkpoint-every {args.checkpoint_every} must be >= 0")
+    if args.run_dir is None:
+        args.run_dir = args.out.parent / f"{args.out.stem}_run"
+    return args
 
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
     protocol = select_protocol(args.preset)
     task = args.task or protocol.tasks[0]
     steps = args.steps or protocol.pretrain_steps
+    run = RunFolder(args.run_dir) if args.checkpoint_every or args.resume else None
     start = time.perf_counter()
     model = pretrain(protocol, task, steps, args.envs or protocol.pretrain_envs, args.seed,
-                     device=args.device, tensorboard_log=args.tensorboard_log, progress_bar=args.progress_bar)
+                     device=args.device, tensorboard_log=args.tensorboard_log, progress_bar=args.progress_bar,
+                     run=run, checkpoint_every=args.checkpoint_every, checkpoint_replay=args.checkpoint_replay,
+                     resume_run=args.resume)
     model.save(args.out)  # rank 0 writes; the other ranks' save is a no-op
     if model.rank == 0:
         print(f"pre-trained on {task} for {steps} steps in {time.perf_counter() - start:.0f} s -> {args.out}")

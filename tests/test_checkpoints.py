@@ -136,3 +136,25 @@ def test_checkpoint_callback_saves_every_interval_and_keeps_the_newest(tmp_path)
     (latest.folder / MODEL).write_bytes(b"x" * (latest.folder / MODEL).stat().st_size)
     with pytest.raises(ValueError, match="model.zip' differs from what"):
         latest.load(PointReach())
+
+
+def test_pretrain_killed_and_resumed_continues_from_its_last_checkpoint(tmp_path):
+    """``examples/pretrain.py`` killed with SIGKILL, then run again with ``--resume``."""
+    out, run = tmp_path / "model", tmp_path / "run"
+    command = [sys.executable, str(ROOT / "examples" / "pretrain.py"), "--preset", "quick", "--steps", "300",
+               "--checkpoint-every", "20", "--checkpoint-replay", "--run-dir", str(run), "--out", str(out)]
+    first = subprocess.Popen(command, cwd=tmp_path, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 240.0
+    while (latest := RunFolder(run).latest()) is None or latest.num_timesteps < 260:  # updates began at 256
+        assert first.poll() is None and time.monotonic() < deadline, first.communicate()[1].decode()[-3000:]
+        time.sleep(0.05)
+    first.send_signal(signal.SIGKILL)
+    first.communicate()
+    assert not out.with_suffix(".zip").exists()
+    newest = RunFolder(run).latest()
+    again = subprocess.run(command + ["--resume"], cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=240)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert f"resumed from {newest.folder} at {newest.num_timesteps} steps" in again.stdout
+    model = DreamerV3.load(out, env=PointReach())
+    assert model.num_timesteps == 300 and model._n_updates > newest.manifest["counters"]["n_updates"]
+    assert RunFolder(run).latest().num_timesteps == 300
