@@ -394,6 +394,7 @@ class DreamerV3(BaseAlgorithm):
         if reward_free:
             venv = RewardFreeVecEnv(venv)
         per_world = steps_for(venv, minutes, steps)
+        replay = self._make_replay(venv.num_envs, with_reward=not reward_free)
         policy = self.policy
         world_params = freeze.apply(policy.world_model)
         behavior_params = [p for p in policy.behavior.parameters() if p.requires_grad]
@@ -405,7 +406,6 @@ class DreamerV3(BaseAlgorithm):
         world_scales = {k: freeze.losses.get(k, 0.0) for k in scales.world_model()}
         scales = dataclasses.replace(scales, **world_scales, repval=0.0 if reward_free else scales.repval)
         updater = self._make_updater(optimizer, scales)
-        replay = self._make_replay(venv.num_envs, with_reward=not reward_free)
         saved = {name: self.__dict__[name] for name in self._RUN_STATE if name in self.__dict__}
         self.env, self.n_envs, self._last_obs, self._update_credit = venv, venv.num_envs, None, 0.0
         try:
@@ -488,9 +488,11 @@ class DreamerV3(BaseAlgorithm):
             raise TypeError(f"load() got unknown overrides {unknown}; it accepts {list(cls.LOAD_OVERRIDES)}")
         files.check_model_file(path)
         model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
-        if "learning_rate" in kwargs:  # the loaded optimiser state carries the saved rate
-            for group in model.policy.optimizer.param_groups:
-                group["lr"] = model.learning_rate
+        # The loaded optimiser state carries the saved settings; the model's (maybe overridden) ones apply.
+        cfg = model.dreamer_config
+        for group in model.policy.optimizer.param_groups:
+            group.update(lr=model.learning_rate, beta1=cfg.beta1, beta2=cfg.beta2, eps=cfg.eps, agc=cfg.agc,
+                         warmup=cfg.warmup)
         return model
 
     def save_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:

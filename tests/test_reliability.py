@@ -3,6 +3,7 @@ streams, argument validation, clashing observation keys and what adaptation leav
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import pathlib
 
@@ -295,8 +296,9 @@ def test_load_overrides_and_custom_objects_are_validated(saved_path):
         DreamerV3.load(saved_path, env=PointReach(), custom_objects={"train_ratio": -1.0})
     with pytest.raises(TypeError, match=r"unknown overrides \['batch_szie'\]"):
         DreamerV3.load(saved_path, env=PointReach(), batch_szie=8)
-    model = DreamerV3.load(saved_path, env=PointReach(), learning_rate=3e-4)
-    assert all(group["lr"] == 3e-4 for group in model.policy.optimizer.param_groups)
+    config = dataclasses.replace(DreamerV3.load(saved_path).dreamer_config, beta2=0.99)
+    model = DreamerV3.load(saved_path, env=PointReach(), learning_rate=3e-4, custom_objects={"dreamer_config": config})
+    assert all(g["lr"] == 3e-4 and g["beta2"] == 0.99 for g in model.policy.optimizer.param_groups)
 
 
 @pytest.mark.parametrize("kwargs, match", [
