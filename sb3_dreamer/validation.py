@@ -137,17 +137,18 @@ def check_action_space(space: spaces.Space) -> None:
 
 
 def check_model_arguments(model: Any) -> None:
-    """The constructor arguments of a DreamerV3 (or those a ``load`` override or ``custom_objects`` set)."""
+    """The constructor arguments of a DreamerV3 (or those a ``load`` override or ``custom_objects``
+    set), stored back as plain floats and ints."""
     lr = model.learning_rate
     if callable(lr):
         raise TypeError("learning_rate must be a constant; the recipe's warm-up is built in (config['warmup'])")
-    check_real("learning_rate", lr, 0.0, low_open=True)
+    model.learning_rate = check_real("learning_rate", lr, 0.0, low_open=True)
     check_choice("size", model.size, SIZES, "model size")
-    check_real("train_ratio", model.train_ratio, 0.0, low_open=True)
-    check_int("batch_size", model.batch_size, 1)
-    check_int("batch_length", model.batch_length, 2)
-    check_int("buffer_size", model.buffer_size, 1)
-    check_int("learning_starts", model.learning_starts, 0)
+    model.train_ratio = check_real("train_ratio", model.train_ratio, 0.0, low_open=True)
+    model.batch_size = check_int("batch_size", model.batch_size, 1)
+    model.batch_length = check_int("batch_length", model.batch_length, 2)
+    model.buffer_size = check_int("buffer_size", model.buffer_size, 1)
+    model.learning_starts = check_int("learning_starts", model.learning_starts, 0)
     check_int("stats_window_size", model._stats_window_size, 1)
     for name in ("cuda_graph", "amp", "compile"):
         check_optional_bool(name, getattr(model, name))

@@ -84,6 +84,7 @@ def _check_every_file(run: pathlib.Path) -> int:
 KILLS = 12
 
 
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="the worker forks its training processes")
 def test_sigkilled_training_resumes_from_the_newest_complete_checkpoint(tmp_path):
     run = tmp_path / "run"
     worker = subprocess.Popen([sys.executable, "-m", "tests.kill_worker", str(run), "10"], cwd=ROOT, env=ENV,
