@@ -13,6 +13,9 @@ class _GrabUpdater(BaseCallback):
         self.updater = self.locals["updater"]
         return True
 
+    def _on_training_end(self) -> None:
+        self.n_updates = self.model._n_updates  # the adaptation's count, before the model's is restored
+
 
 def test_adaptation_trains_from_the_first_sequence_and_keeps_the_moments():
     model = DreamerV3("MlpPolicy", PointReach(), seed=0, **TEST_KWARGS)
@@ -23,7 +26,7 @@ def test_adaptation_trains_from_the_first_sequence_and_keeps_the_moments():
     before = model._n_updates
     model.adapt(PointReach(gain=-0.3), steps=80, train_ratio=64.0, callback=grab)
     # 80 - 32 steps after the first full sequence at ratio 64 / (8 x 32): about 12 updates
-    assert model._n_updates - before >= 10
+    assert grab.n_updates - before >= 10 and model._n_updates == before
     state = grab.updater.optimizer.state
     for param, steps in pretrained_steps.items():
         assert state[param]["step"].item() > steps  # continued from pre-training, not restarted
