@@ -17,11 +17,25 @@ import time
 
 import torch
 from pretrain import policy_for
+from stable_baselines3.common.callbacks import BaseCallback
 from protocol import PROTOCOLS, select_protocol
 from tasks import DEGRADATIONS, make_env
 
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.adaptation import control_dt
+
+
+class CountUpdates(BaseCallback):
+    """The updates of one adaptation run (the model's own ``_n_updates`` is restored afterwards)."""
+
+    def _on_training_start(self) -> None:
+        self.updates = -self.model._n_updates
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_training_end(self) -> None:
+        self.updates += self.model._n_updates
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -43,12 +57,12 @@ def main(argv: list[str] | None = None) -> None:
     for name in ("reward_free_adapt", "adapt"):
         method = getattr(model, name)
         method(env, steps=model.batch_length + 16, **kwargs)  # compile kernels, allocate
-        updates = model._n_updates
+        counter = CountUpdates()
         start = time.perf_counter()
-        method(env, steps=args.steps, **kwargs)
+        method(env, steps=args.steps, callback=counter, **kwargs)
         if model.device.type == "cuda":
             torch.cuda.synchronize()
-        ups = (model._n_updates - updates) / (time.perf_counter() - start)
+        ups = counter.updates / (time.perf_counter() - start)
         steps_per_s = ups / per_step
         per_hour = 3600.0 / control_dt(env)
         rows.append((name, ups, steps_per_s, per_hour / steps_per_s / 60.0))
