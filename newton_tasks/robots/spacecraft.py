@@ -85,17 +85,17 @@ def thruster_wrench_kernel(
 def apply_body_wrench_kernel(
     root_body: wp.array[wp.int32],
     body_q: wp.array[wp.transform],
-    body_wrench: wp.array[wp.spatial_vector],
-    world_wrench: wp.array[wp.spatial_vector],
+    thrust_wrench: wp.array[wp.spatial_vector],
+    disturbance: wp.array[wp.spatial_vector],
     body_f: wp.array[wp.spatial_vector],
 ):
-    """``body_f`` of the root body = its body-frame wrench rotated to the world, plus a world-frame one."""
+    """``body_f`` of the root body = its body-frame thrust plus a body-frame disturbance, rotated to the world.
+
+    The disturbance wrench is given in the body frame, as SRB's ``apply_external_force_torque`` applies it.
+    """
     w = wp.tid()
     b = root_body[w]
     rot = wp.transform_get_rotation(body_q[b])
-    local = body_wrench[w]
-    extra = world_wrench[w]
-    body_f[b] = wp.spatial_vector(
-        wp.quat_rotate(rot, wp.spatial_top(local)) + wp.spatial_top(extra),
-        wp.quat_rotate(rot, wp.spatial_bottom(local)) + wp.spatial_bottom(extra),
-    )
+    local = thrust_wrench[w] + disturbance[w]
+    body_f[b] = wp.spatial_vector(wp.quat_rotate(rot, wp.spatial_top(local)),
+                                  wp.quat_rotate(rot, wp.spatial_bottom(local)))

@@ -2,8 +2,14 @@
 
 Zero gravity, 10 Hz control (0.025 s x 4), 30 s episodes that only truncate. Twelve thrusters
 (``robots/spacecraft.py``) take ``clamp(a, 0, 1)``; the degradation ``thruster_failure`` turns off
-the co-located off-axis triple 0-2. Progress is ``P = exp(-d^2 / (2 * 0.5^2))`` for the distance ``d``
-to the target.
+the co-located off-axis triple 0-2. The disturbance wrench acts in the body frame and the ``state``
+observation holds the previous action ``a_{t-1}``, as in SRB (``observed_action="current"`` gives
+``a_t`` instead, which makes the action-rate terms a function of observation and action).
+
+Progress is ``P = exp(-d^2 / (2 * 0.5^2))`` per step for the distance ``d`` to the target, and the
+episode scores its mean. Doing nothing is not worth 0 here: the target starts at the craft and drifts
+away at 2.5-10 cm/s, so coasting (zero action) scores about 0.25 and uniform random action about 0.18
+(``examples/task_baselines.py``); a tracking controller scores about 0.95.
 """
 
 from __future__ import annotations
@@ -26,6 +32,8 @@ REWARD_NORMALISER = 52.0
 PRECISION_SCALE = 0.5
 """Metres: the width of the precision/progress Gaussian."""
 STATION_KEEPING_SCALE = 0.3
+OBSERVED_ACTIONS = {"previous": 0, "current": 1}
+"""Values of ``OrbitalNavigationConfig.observed_action`` and the kernel flag each maps to."""
 MARKER_OFFSET = wp.constant(1)
 """Body index of the target marker relative to the spacecraft (root) body of its world."""
 
@@ -42,6 +50,8 @@ class OrbitalNavigationConfig(TaskConfig):
         reset_position: start position in U(-x, x) metres per axis; orientation is uniform in rpy.
         reset_velocity: start velocity in U(-v, v) m/s per axis.
         reset_angular_velocity: start angular velocity in U(-w, w) rad/s per axis.
+        observed_action: ``"previous"`` (SRB): the ``state`` observation holds ``a_{t-1}``, the action
+            before the one just applied; ``"current"``: it holds ``a_t``, the action just applied.
     """
 
     physics_dt: float = 0.025
@@ -55,6 +65,11 @@ class OrbitalNavigationConfig(TaskConfig):
     reset_position: float = 0.1
     reset_velocity: float = 0.05
     reset_angular_velocity: float = math.radians(5.0)
+    observed_action: str = "previous"
+
+    def __post_init__(self):
+        if self.observed_action not in OBSERVED_ACTIONS:
+            raise ValueError(f"observed_action must be one of {sorted(OBSERVED_ACTIONS)}, got {self.observed_action!r}")
 
 
 @wp.kernel
@@ -99,7 +114,8 @@ def _evaluate_kernel(
     gravity: wp.array[wp.vec3], control_dt: float,
     actions: wp.array2d[float], last_actions: wp.array2d[float],
     target_position: wp.array[wp.vec3],
-    prev_velocity: wp.array[wp.vec3], imu_acceleration: wp.array[wp.vec3],
+    prev_velocity: wp.array[wp.vec3], imu_acceleration: wp.array[wp.vec3], observe_current: int,
+    observed_actions: wp.array2d[float],
     reward: wp.array[float], progress: wp.array[float], terminated: wp.array[wp.bool],
 ):
     w = wp.tid()
@@ -120,6 +136,7 @@ def _evaluate_kernel(
         da = a - last_actions[w, i]
         rate += da * da
         magnitude += a * a
+        observed_actions[w, i] = wp.where(observe_current != 0, a, last_actions[w, i])
     rate = rate / float(n)
     magnitude = magnitude / float(n)
     d = wp.length(target_position[w] - wp.transform_get_translation(X))
@@ -140,7 +157,7 @@ def _evaluate_kernel(
 @wp.kernel
 def _observe_kernel(
     root_body: wp.array[wp.int32], body_q: wp.array[wp.transform], body_qd: wp.array[wp.spatial_vector],
-    last_actions: wp.array2d[float],
+    observed_actions: wp.array2d[float],
     target_position: wp.array[wp.vec3], target_rotation: wp.array[wp.quat],
     imu_acceleration: wp.array[wp.vec3],
     state_obs: wp.array2d[float], proprio_obs: wp.array2d[float],
@@ -154,9 +171,9 @@ def _observe_kernel(
     to_target = wp.quat_rotate_inv(rot, target_position[w] - wp.transform_get_translation(X))
     body_r6 = rot6d(rot)
     rel_r6 = rot6d(wp.quat_inverse(rot) * target_rotation[w])
-    n = last_actions.shape[1]
+    n = observed_actions.shape[1]
     for i in range(n):
-        state_obs[w, i] = last_actions[w, i]
+        state_obs[w, i] = observed_actions[w, i]
     for i in range(6):
         state_obs[w, n + i] = body_r6[i]
         state_obs[w, n + 15 + i] = rel_r6[i]
@@ -175,11 +192,13 @@ def _reset_kernel(
     body_q: wp.array[wp.transform], body_qd: wp.array[wp.spatial_vector],
     prev_velocity: wp.array[wp.vec3], imu_acceleration: wp.array[wp.vec3],
     counter: wp.array[wp.int32], target_position: wp.array[wp.vec3], target_direction: wp.array[wp.vec3],
-    target_step: wp.array[float], target_rotation: wp.array[wp.quat],
+    target_step: wp.array[float], target_rotation: wp.array[wp.quat], observed_actions: wp.array2d[float],
 ):
     w = wp.tid()
     if not mask[w]:
         return
+    for i in range(observed_actions.shape[1]):
+        observed_actions[w, i] = 0.0
     s = rng[w]
     b = root_body[w]
     p = wp.vec3(wp.randf(s, -max_position, max_position), wp.randf(s, -max_position, max_position),
@@ -239,6 +258,8 @@ class OrbitalNavigation(Task):
         self.thruster_positions = wp.array(spacecraft.THRUSTER_POSITIONS, dtype=wp.vec3, device=dev)
         self.thruster_exhausts = wp.array(spacecraft.THRUSTER_EXHAUSTS, dtype=wp.vec3, device=dev)
         self.thrust_wrench = wp.zeros(W, dtype=wp.spatial_vector, device=dev)
+        self.observed_actions = wp.zeros((W, spacecraft.NUM_THRUSTERS), dtype=float, device=dev)
+        """(W, 12) the action the ``state`` observation shows (``config.observed_action``)."""
         self.prev_velocity = wp.zeros(W, dtype=wp.vec3, device=dev)
         self.imu_acceleration = wp.zeros(W, dtype=wp.vec3, device=dev)
         self.walk_counter = wp.zeros(W, dtype=wp.int32, device=dev)
@@ -271,12 +292,13 @@ class OrbitalNavigation(Task):
         wp.launch(_evaluate_kernel, dim=self.num_worlds, device=self.sim.device, inputs=[
             self.root_bodies, s.body_q, s.body_qd, self.sim.model.gravity, self.config.control_dt,
             self.actions, self.last_actions, self.target_position, self.prev_velocity, self.imu_acceleration,
-        ], outputs=[self.reward, self.progress, self.terminated])
+            OBSERVED_ACTIONS[self.config.observed_action],
+        ], outputs=[self.observed_actions, self.reward, self.progress, self.terminated])
 
     def observe(self) -> None:
         s = self.sim.state
         wp.launch(_observe_kernel, dim=self.num_worlds, device=self.sim.device, inputs=[
-            self.root_bodies, s.body_q, s.body_qd, self.last_actions, self.target_position, self.target_rotation,
+            self.root_bodies, s.body_q, s.body_qd, self.observed_actions, self.target_position, self.target_rotation,
             self.imu_acceleration,
         ], outputs=[self.obs["state"], self.obs["proprio"]])
 
@@ -287,6 +309,7 @@ class OrbitalNavigation(Task):
             mask, self.rng, self.root_bodies, c.reset_position, c.reset_velocity, c.reset_angular_velocity,
             wp.vec2(*c.target_step), s.body_q, s.body_qd, self.prev_velocity, self.imu_acceleration,
             self.walk_counter, self.target_position, self.target_direction, self.target_step, self.target_rotation,
+            self.observed_actions,
         ])
 
     def apply_degradation(self, degradation: Degradation | None, worlds: np.ndarray) -> None:

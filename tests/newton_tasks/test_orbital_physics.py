@@ -71,6 +71,45 @@ def test_degradation_can_target_chosen_worlds(orbital_thrusters):
     np.testing.assert_array_equal(orbital_thrusters.task.health.numpy(), 1.0)
 
 
+def test_state_observation_holds_the_previous_action_as_srb(orbital_thrusters):
+    env = orbital_thrusters
+    env.seed(0)
+    env.reset()
+    rng = np.random.default_rng(0)
+    first, second = (rng.uniform(-1, 1, (12, 12)).astype(np.float32) for _ in range(2))
+    obs, _, _, _ = env.step(first)
+    np.testing.assert_array_equal(obs["state"][:, :12], 0.0)  # a_{-1} = 0 at the start of an episode
+    obs, _, _, _ = env.step(second)
+    np.testing.assert_array_equal(obs["state"][:, :12], first)
+
+
+def test_observed_action_current_shows_the_action_just_applied():
+    env = make_vec_env("OrbitalNavigation-v0", num_envs=2, device="cpu", randomize=False, seed=0,
+                       observed_action="current")
+    env.reset()
+    action = np.linspace(-1, 1, 24, dtype=np.float32).reshape(2, 12)
+    obs, _, _, _ = env.step(action)
+    np.testing.assert_array_equal(obs["state"][:, :12], action)
+    env.close()
+    with pytest.raises(ValueError, match="observed_action"):
+        make_vec_env("OrbitalNavigation-v0", num_envs=1, device="cpu", observed_action="next")
+
+
+def test_disturbance_wrench_acts_in_the_body_frame(orbital_thrusters):
+    """A +x disturbance force pushes along the body's own x axis, whatever the attitude."""
+    env = orbital_thrusters
+    env.seed(0)
+    env.reset()
+    wrench = np.zeros((12, 6), dtype=np.float32)
+    wrench[:, 0] = 1.0
+    env.task.randomizer.wrench.assign(wrench)
+    obs, _, _, _ = env.step(np.full((12, 12), -1.0, dtype=np.float32))
+    env.reset()  # clears the wrench
+    expected = np.zeros((12, 3))
+    expected[:, 0] = 1.0 / MASS * 0.1
+    np.testing.assert_allclose(obs["state"][:, V_BODY], expected, atol=1e-5)
+
+
 def world_momenta(env) -> tuple[np.ndarray, np.ndarray]:
     """Linear and angular momentum of each spacecraft in the world frame."""
     roots = env.task.root_bodies.numpy()
