@@ -116,6 +116,9 @@ class Task(abc.ABC):
     """Nominal gravity, m/s^2, z up."""
     root_body: ClassVar[int] = 0
     """Index, within one world, of the body that pushes and disturbance wrenches act on."""
+    episode_progress: ClassVar[str] = "mean"
+    """The episode's score in ``info["episode"]["progress"]``: ``"mean"`` of the per-step progress or its
+    ``"final"`` value (for tasks whose progress accumulates, such as a bolt driven home)."""
     degradations: ClassVar[Mapping[str, Degradation]] = {}
     """Failure modes the task supports, by name."""
     default_randomization: ClassVar[Randomization] = Randomization()
@@ -130,6 +133,9 @@ class Task(abc.ABC):
                  randomization: Randomization, seed: int):
         if num_worlds < 1:
             raise ValueError(f"num_worlds must be >= 1, got {num_worlds}")
+        if self.episode_progress not in ("mean", "final"):
+            raise ValueError(f"{type(self).__name__}.episode_progress must be 'mean' or 'final', "
+                             f"got {self.episode_progress!r}")
         self.num_worlds = num_worlds
         self.device = device
         self.config = config

@@ -31,7 +31,7 @@ TorchObs = dict[str, torch.Tensor]
 @wp.kernel
 def _end_step_kernel(
     reward: wp.array[float], progress: wp.array[float], terminated: wp.array[wp.bool],
-    actions: wp.array2d[float], episode_steps: int,
+    actions: wp.array2d[float], episode_steps: int, final_progress_only: int,
     ep_length: wp.array[wp.int32], ep_return: wp.array[float], ep_progress: wp.array[float],
     truncated: wp.array[wp.bool], done: wp.array[wp.bool],
     final_return: wp.array[float], final_length: wp.array[wp.int32], final_progress: wp.array[float],
@@ -50,7 +50,7 @@ def _end_step_kernel(
     if ended:
         final_return[w] = ret
         final_length[w] = length
-        final_progress[w] = prog / float(length)
+        final_progress[w] = wp.where(final_progress_only != 0, progress[w], prog / float(length))
     for i in range(actions.shape[1]):
         last_actions[w, i] = actions[w, i]
 
@@ -198,6 +198,7 @@ class NewtonVecEnv(VecEnv):
         task.evaluate()
         wp.launch(_end_step_kernel, dim=self.num_envs, device=self.sim_device, inputs=[
             task.reward, task.progress, task.terminated, task.actions, task.config.episode_steps,
+            int(task.episode_progress == "final"),
             self._ep_length, self._ep_return, self._ep_progress,
             self._truncated, self._done, self._final_return, self._final_length, self._final_progress,
             task.last_actions,

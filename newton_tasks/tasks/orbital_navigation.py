@@ -108,6 +108,27 @@ def _target_walk_kernel(
     rng[w] = s
 
 
+@wp.func
+def orbital_progress(distance: float):
+    """``P = exp(-d^2 / (2 * 0.5^2))`` for the distance ``d`` [m] to the target."""
+    return wp.exp(-distance * distance / (2.0 * PRECISION_SCALE * PRECISION_SCALE))
+
+
+@wp.func
+def orbital_reward(rate: float, magnitude: float, angular_speed: float, distance: float, speed: float):
+    """Sum of SRB's eight terms (unnormalised) from the mean squared action change and action, |omega|, d, |v|."""
+    p = orbital_progress(distance)
+    r = rewards.log_cosh(rate, -4.0, 8.0)
+    r += rewards.log_cosh(magnitude, -1.0, 4.0)
+    r += rewards.log_cosh(angular_speed, -2.0, 8.0)
+    r += rewards.linear(distance * distance, -1.0, 8.0)
+    r += rewards.log_cosh(p * speed, -4.0, 8.0)
+    r += rewards.hyperbolic(distance, 4.0, 2.0)
+    r += rewards.scaled(p, 8.0, 8.0)
+    r += rewards.scaled(p * wp.exp(-rate / (2.0 * STATION_KEEPING_SCALE * STATION_KEEPING_SCALE)), 8.0, 8.0)
+    return r
+
+
 @wp.kernel
 def _evaluate_kernel(
     root_body: wp.array[wp.int32], body_q: wp.array[wp.transform], body_qd: wp.array[wp.spatial_vector],
@@ -140,17 +161,8 @@ def _evaluate_kernel(
     rate = rate / float(n)
     magnitude = magnitude / float(n)
     d = wp.length(target_position[w] - wp.transform_get_translation(X))
-    p = wp.exp(-d * d / (2.0 * PRECISION_SCALE * PRECISION_SCALE))
-    r = rewards.log_cosh(rate, -4.0, 8.0)
-    r += rewards.log_cosh(magnitude, -1.0, 4.0)
-    r += rewards.log_cosh(wp.length(omega), -2.0, 8.0)
-    r += rewards.linear(d * d, -1.0, 8.0)
-    r += rewards.log_cosh(p * wp.length(v), -4.0, 8.0)
-    r += rewards.hyperbolic(d, 4.0, 2.0)
-    r += rewards.scaled(p, 8.0, 8.0)
-    r += rewards.scaled(p * wp.exp(-rate / (2.0 * STATION_KEEPING_SCALE * STATION_KEEPING_SCALE)), 8.0, 8.0)
-    reward[w] = r / REWARD_NORMALISER
-    progress[w] = p
+    reward[w] = orbital_reward(rate, magnitude, wp.length(omega), d, wp.length(v)) / REWARD_NORMALISER
+    progress[w] = orbital_progress(d)
     terminated[w] = False
 
 

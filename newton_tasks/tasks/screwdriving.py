@@ -17,18 +17,24 @@ force on the tool over the step; ``proprio`` (23) = nominal TCP position and rot
 joint positions and velocities. The TCP in observations and IK is always the nominal one, so the
 ``tool_misalignment`` bend (15 deg about the flange x-axis, in the physical model only) is unseen.
 
-Rewards (SRB terms) use the physical tool: the tip's distance to the socket floor, the tool axis'
-alignment with straight down, etc. The bolt cannot tilt in this model, so SRB's bolt-tilt term is
-identically zero and omitted; its bound (64) still counts in the normaliser, the sum of all term
-bounds times the episode length, so that an episode's return lies in [-1, 1].
-Progress: the fraction of the 3.75 mm travel driven.
+Rewards (SRB's 13 terms, ``screwdriving_reward``) use the physical tool: the tip's distance to the socket
+floor, the tool axis' alignment with straight down, etc. The bolt rides on its thread axis and cannot
+tilt or drift in this model, so SRB's bolt-tilt term is identically zero (omitted) and its bolt-drift
+term (-256 when the bolt is > 7.5 cm off the nut axis) and the gate of its depth term (bolt near the
+nut and upright) are computed from the bolt but never fire/close. Both bounds still count in the
+normaliser, SRB's rule for a finite horizon: ``max(best, |worst|)`` of the per-step term bounds
+(best 2744, worst 332.5) times the episode length, so an episode's return lies in [-1, 1].
+
+Progress: the fraction of the 3.75 mm travel the bolt has been driven, in [0, 1] (0 untouched,
+1 seated); the episode scores its *final* value (``episode_progress = "final"``), which
+``info["episode"]["progress"]``, ``sb3_dreamer.evaluation`` and the examples all report.
 
 Choices where TASKS.md leaves room: the action moves a persistent command rather than the measured
 TCP, because the overdamped drives lag by ~0.2 s and a command relative to the measured pose would
 stop the arm half-way whenever the action returns to zero. "Robot contact" is the tool pressing on
 the fixture plate, "tool-bolt contact" the mean force between bit and bolt (sigmoid steepness
-1 / N); the screwing term is clamped at 512 (4 pi rad/s); the depth term pays when the tip is within
-1 cm of the socket floor (the bolt is always upright). Domain randomisation: link, tool and bit
+1 / N); the screwing term is Scaled 128 with limit 128 (it saturates at pi rad/s, a quarter of the
+bit's top speed); the action rate is the mean over the 7 actions. Domain randomisation: link, tool and bit
 masses and inertias x U(0.8, 1.2), centres of mass +-1 cm, friction U(0.4, 1.0) (it scales the
 thread's running torque), and a persistent wrench on the tool (+-5 N, +-0.2 N m per axis) redrawn
 every 2-5 s; gravity terms are off, as the arm is gravity-free.
@@ -51,14 +57,22 @@ from ..robots import arm
 from ..screw_thread import ScrewSpec, bolt_top, screw_substep_kernel
 from ..task import Sim, Task, TaskConfig
 
-REWARD_BOUNDS = (4.0, 4.0, 4.0, 0.5, 8.0, 64.0, 12.0, 32.0, 512.0, 4.0, 512.0, 256.0, 2048.0)
-"""Bounds of the 13 SRB terms in TASKS.md order (action rate ... depth); their sum is the normaliser."""
+REWARD_BOUNDS = {
+    "action_rate": -4.0, "joint_torque": -4.0, "joint_acceleration": -4.0, "robot_contact": -0.5,
+    "tool_down": 8.0, "bolt_tilt": -64.0, "distance": 12.0, "distance_close": 32.0, "distance_precise": 512.0,
+    "tool_contact": 4.0, "screwing": 128.0, "bolt_drift": -256.0, "depth": 2048.0,
+}
+"""Per-step bound of each of SRB's 13 terms (TASKS.md order), signed: + for rewards, - for penalties."""
+REWARD_PER_STEP_NORMALISER = max(sum(b for b in REWARD_BOUNDS.values() if b > 0),
+                                 -sum(b for b in REWARD_BOUNDS.values() if b < 0))
+"""SRB's rule: ``max(best, |worst|)`` of the per-step bounds (2744); times the episode length per episode."""
 ROBOT_CONTACT_LIMIT = 10.0
 TOOL_CONTACT_THRESHOLD = 5.0
-HORIZONTAL_LIMIT = 0.075
-NEAR_SOCKET = 0.01
-"""Tip-to-socket-floor distance [m] within which the depth term pays."""
+BOLT_DRIFT_LIMIT = 0.075
+"""Horizontal distance [m] of the bolt from the nut axis past which the bolt-drift penalty fires."""
 DEPTH_SCALE = 0.00075
+BOLT_UPRIGHT = 0.99
+"""Bolt axis z above which it counts as upright for the depth term's gate."""
 SOCKET_DOWN = wp.quat(1.0, 0.0, 0.0, 0.0)
 """Socket frame in the base frame: z along the bolt axis into the socket (a half turn about x)."""
 
@@ -102,6 +116,29 @@ def _bit_command_kernel(
     plate_force_max[w] = 0.0
 
 
+@wp.func
+def screwdriving_reward(rate: float, torque_sq: float, acc_sq: float, plate_force: float, down: float,
+                        distance: float, tool_force: float, spin: float, drift: float, bolt_up: float,
+                        remaining: float):
+    """Sum of SRB's terms (unnormalised): the bolt-tilt term is zero while ``bolt_up`` is 1, as here."""
+    r = rewards.linear(rate, -0.1, 4.0)
+    r += rewards.linear(torque_sq, -2.5e-5, 4.0)
+    r += rewards.linear(acc_sq, -5.0e-4, 4.0)
+    r += rewards.threshold_above(plate_force, ROBOT_CONTACT_LIMIT, -0.5)
+    r += rewards.gaussian_tracking(down, 1.0, 0.04, 8.0)
+    r += rewards.linear(wp.tanh((1.0 - bolt_up) / 0.05), -64.0, 64.0)
+    r += rewards.hyperbolic(distance, 12.0, 0.4)
+    r += rewards.hyperbolic(distance, 32.0, 0.02)
+    r += rewards.hyperbolic(distance, 512.0, 0.005)
+    r += rewards.soft_threshold(tool_force, TOOL_CONTACT_THRESHOLD, 1.0, 4.0)
+    r += rewards.scaled(spin / wp.pi, 128.0, 128.0)
+    too_far = drift > BOLT_DRIFT_LIMIT
+    r += rewards.threshold_above(drift, BOLT_DRIFT_LIMIT, -256.0)
+    if not too_far and bolt_up > BOLT_UPRIGHT:
+        r += rewards.linear(1.0 - wp.tanh(wp.max(remaining, 0.0) / DEPTH_SCALE), 2048.0, 2048.0)
+    return r
+
+
 @wp.kernel
 def _evaluate_kernel(
     joint_q: wp.array[float], joint_qd: wp.array[float], target_q: wp.array[float],
@@ -130,6 +167,7 @@ def _evaluate_kernel(
     for i in range(actions.shape[1]):
         da = actions[w, i] - last_actions[w, i]
         rate += da * da
+    rate = rate / float(actions.shape[1])
 
     pose = body_q[bit_body[w]]
     tip = wp.transform_point(pose, wp.vec3(0.0, 0.0, bit_length))
@@ -138,26 +176,16 @@ def _evaluate_kernel(
     mouth = bolt_top(seated_top[w], s, spec_pitch, spec_max_angle)
     floor = mouth - wp.vec3(0.0, 0.0, spec_socket_depth)
     d = wp.length(tip - floor)
-    horizontal = wp.length(wp.vec3(tip[0] - mouth[0], tip[1] - mouth[1], 0.0))
+    drift = wp.length(wp.vec3(mouth[0] - seated_top[w][0], mouth[1] - seated_top[w][1], 0.0))
+    bolt_up = float(1.0)  # the bolt's axis z: it rides on the fixed thread axis
     remaining = mouth[2] - seated_top[w][2]
     spin = (s - prev_angle[w]) / control_dt
     prev_angle[w] = s
     bolt_rate[w] = spin
 
-    r = rewards.linear(rate, -0.1, 4.0)
-    r += rewards.linear(torque_sq, -2.5e-5, 4.0)
-    r += rewards.linear(acc_sq, -5.0e-4, 4.0)
-    r += rewards.threshold_above(plate_force_max[w], ROBOT_CONTACT_LIMIT, -0.5)
-    r += rewards.gaussian_tracking(down, 1.0, 0.04, 8.0)
-    r += rewards.hyperbolic(d, 12.0, 0.4)
-    r += rewards.hyperbolic(d, 32.0, 0.02)
-    r += rewards.hyperbolic(d, 512.0, 0.005)
-    r += rewards.soft_threshold(wp.length(bolt_force_sum[w]) * force_scale, TOOL_CONTACT_THRESHOLD, 1.0, 4.0)
-    r += rewards.scaled(spin / wp.pi, 128.0, 512.0)
-    r += rewards.threshold_above(horizontal, HORIZONTAL_LIMIT, -256.0)
-    if d < NEAR_SOCKET:
-        r += rewards.linear(1.0 - wp.tanh(wp.max(remaining, 0.0) / DEPTH_SCALE), 2048.0, 2048.0)
-    reward[w] = r / normaliser
+    reward[w] = screwdriving_reward(rate, torque_sq, acc_sq, plate_force_max[w], down, d,
+                                    wp.length(bolt_force_sum[w]) * force_scale, spin, drift, bolt_up,
+                                    remaining) / normaliser
     progress[w] = s / spec_max_angle
     terminated[w] = False
 
@@ -271,6 +299,7 @@ class Screwdriving(Task):
     )
     """Masses, inertias, centres of mass, friction (which scales the thread friction) and tool wrenches."""
     reset_notifies_solver = True
+    episode_progress = "final"
     config: ScrewdrivingConfig
 
     def create_builder(self) -> newton.ModelBuilder:
@@ -325,7 +354,7 @@ class Screwdriving(Task):
         self.tool_force_sum = wp.zeros(W, dtype=wp.vec3, device=dev)
         self.plate_force_max = wp.zeros(W, dtype=float, device=dev)
         self.force_scale = 1.0 / c.solver_steps
-        self.reward_normaliser = sum(REWARD_BOUNDS) * c.episode_steps
+        self.reward_normaliser = REWARD_PER_STEP_NORMALISER * c.episode_steps
 
     def apply_actions(self) -> None:
         c, k, dev = self.config, self.kinematics, self.sim.device

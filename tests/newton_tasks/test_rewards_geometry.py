@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import warp as wp
 
 from newton_tasks import geometry, rewards
+from newton_tasks.tasks import orbital_navigation, screwdriving
 
 
 @wp.kernel
@@ -93,3 +95,75 @@ def test_rotation_helpers():
     # roll about x first, then pitch about y, then yaw about z (fixed axes): R = Rz Ry Rx
     expected = axis_rotation(2, rpy[:, 2]) @ axis_rotation(1, rpy[:, 1]) @ axis_rotation(0, rpy[:, 0])
     np.testing.assert_allclose(quat_to_matrix(from_rpy.numpy()), expected, atol=1e-5)
+
+
+# ---------------------------------------------------------------- each task's reward against SRB's numbers
+def np_logcosh(x):
+    return np.log(np.cosh(np.abs(x).astype(np.float64)))
+
+
+def np_hyperbolic(e, w, s):
+    return (1.0 - np.tanh(np.abs(e) / s)) * w
+
+
+@wp.kernel
+def _orbital_kernel(x: wp.array2d[float], out: wp.array2d[float]):
+    i = wp.tid()
+    out[i, 0] = orbital_navigation.orbital_reward(x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4])
+    out[i, 1] = orbital_navigation.orbital_progress(x[i, 3])
+
+
+def test_orbital_reward_terms_and_weights_are_srbs():
+    rng = np.random.default_rng(0)
+    n = 512
+    rate, magnitude, omega = rng.uniform(0, 4, n), rng.uniform(0, 1, n), rng.uniform(0, 3, n)
+    d, v = rng.choice([rng.uniform(0, 0.5, n), rng.uniform(0, 5, n)], axis=0), rng.uniform(0, 2, n)
+    x = np.stack([rate, magnitude, omega, d, v], 1).astype(np.float32)
+    out = wp.zeros((n, 2), dtype=float, device="cpu")
+    wp.launch(_orbital_kernel, dim=n, inputs=[wp.array(x, dtype=float, device="cpu")], outputs=[out], device="cpu")
+    p = np.exp(-d**2 / (2 * 0.5**2))
+    expected = (np.clip(-4 * np_logcosh(rate), -8, 8) + np.clip(-1 * np_logcosh(magnitude), -4, 4)
+                + np.clip(-2 * np_logcosh(omega), -8, 8) + np.clip(-(d**2), -8, 8)
+                + np.clip(-4 * np_logcosh(p * v), -8, 8) + np_hyperbolic(d, 4, 2) + np.clip(8 * p, -8, 8)
+                + np.clip(8 * p * np.exp(-rate / (2 * 0.3**2)), -8, 8))
+    np.testing.assert_allclose(out.numpy()[:, 0], expected, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(out.numpy()[:, 1], p, rtol=1e-5, atol=1e-6)
+    assert orbital_navigation.REWARD_NORMALISER == 52.0
+
+
+@wp.kernel
+def _screw_kernel(x: wp.array2d[float], out: wp.array[float]):
+    i = wp.tid()
+    out[i] = screwdriving.screwdriving_reward(x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4], x[i, 5], x[i, 6],
+                                              x[i, 7], x[i, 8], x[i, 9], x[i, 10])
+
+
+def srb_screwdriving_reward(rate, torque_sq, acc_sq, plate, down, d, tool_force, spin, drift, up, remaining):
+    """TASKS.md section 3 (SRB), written out term by term."""
+    far = drift > 0.075
+    return (np.clip(-0.1 * rate, -4, 4) + np.clip(-2.5e-5 * torque_sq, -4, 4) + np.clip(-5e-4 * acc_sq, -4, 4)
+            + np.where(plate > 10.0, -0.5, 0.0) + 8 * np.exp(-(down - 1) ** 2 / (2 * 0.04**2))
+            - 64 * np.tanh((1 - up) / 0.05)
+            + np_hyperbolic(d, 12, 0.4) + np_hyperbolic(d, 32, 0.02) + np_hyperbolic(d, 512, 0.005)
+            + 4 / (1 + np.exp(-(tool_force - 5.0))) + np.clip(128 * spin / np.pi, -128, 128)
+            + np.where(far, -256.0, 0.0)
+            + np.where(~far & (up > 0.99), 2048 * (1 - np.tanh(np.maximum(remaining, 0) / 0.00075)), 0.0))
+
+
+def test_screwdriving_reward_terms_and_weights_are_srbs():
+    rng = np.random.default_rng(1)
+    n = 1024
+    x = np.stack([
+        rng.uniform(0, 8, n), rng.uniform(0, 3e5, n), rng.uniform(0, 1e4, n), rng.uniform(0, 20, n),
+        rng.uniform(0.8, 1, n), rng.uniform(0, 0.1, n), rng.uniform(0, 10, n), rng.uniform(-20, 20, n),
+        rng.choice([0.0, 0.05, 0.1], n), rng.choice([1.0, 0.995, 0.9], n), rng.uniform(-1e-4, 4e-3, n),
+    ], 1).astype(np.float32)
+    out = wp.zeros(n, dtype=float, device="cpu")
+    wp.launch(_screw_kernel, dim=n, inputs=[wp.array(x, dtype=float, device="cpu")], outputs=[out], device="cpu")
+    expected = srb_screwdriving_reward(*x.astype(np.float64).T)
+    np.testing.assert_allclose(out.numpy(), expected, rtol=1e-4, atol=2e-3)  # spins past pi rad/s saturate at 128
+
+
+def test_screwdriving_normaliser_is_srbs_rule():
+    """max(best, |worst|) per step: best 8 + 12 + 32 + 512 + 4 + 128 + 2048, worst 4 + 4 + 4 + 0.5 + 64 + 256."""
+    assert screwdriving.REWARD_PER_STEP_NORMALISER == 2744.0

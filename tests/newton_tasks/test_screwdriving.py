@@ -125,9 +125,24 @@ def test_bolt_stops_when_seated(screw_run):
 
 
 def test_reward_pays_for_seating(screw_run):
-    """Per-step reward x episode length: the depth term (2048 of 3460.5) dominates once seated."""
-    assert screw_run["reward_seated"] > 0.7
-    assert screw_run["reward_engaged"] < 0.2
+    """Per-step reward x episode length (normaliser 2744 per step): the depth term (2048) pays once seated."""
+    assert screw_run["reward_seated"] > 0.9
+    assert screw_run["reward_engaged"] < 0.25
+
+
+def test_episode_progress_is_the_final_travel_fraction():
+    """The episode scores where the bolt ended (1 = seated), not the mean over the steps it took to get there."""
+    env = make_vec_env(TASK, num_envs=1, device="cpu", randomize=False, seed=0, episode_steps=300)
+    controller = scripted.ScriptedScrewdriver()
+    obs = env.reset()
+    controller.reset(obs)
+    progress = []
+    for _ in range(300):
+        obs, _, done, infos = env.step(controller(obs))
+        progress.append(infos[0]["progress"])
+    env.close()
+    assert done[0] and progress[0] == 0.0 and progress[-1] == pytest.approx(1.0)
+    assert infos[0]["episode"]["progress"] == progress[-1] > np.mean(progress) + 0.2
 
 
 @pytest.fixture(scope="module")
