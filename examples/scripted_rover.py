@@ -1,9 +1,11 @@
 """A scripted rover controller on ``PlanetaryTraversal-v0``: nominal rover vs ``wheel_failure``.
 
-The controller sees only the observations: constant full drive on every wheel, and four-wheel
-steering proportional to the heading error and the lateral distance to the line. On the nominal
-rover it tracks the line across the obstacle course; with the front-right wheel seized it drags
-that wheel, slows down and veers, so its progress drops.
+The controller sees only the observations (with ``proprio="joints"``, for the steering angles): a
+constant drive of 62% of the wheel-speed cap on every wheel (0.165 m/s, just above the 0.15 m/s
+target), and four-wheel steering proportional to the heading error and the lateral distance to the
+line. On the nominal rover it tracks the line across the obstacle course; with the front-right wheel
+seized (steer at 20 deg, drive stopped) it drags that wheel, slows down and veers, so its progress
+drops. Progress is the episode's final value, as ``sb3_dreamer.evaluation`` scores it.
 
     python examples/scripted_rover.py --worlds 16 --seconds 120
 """
@@ -35,11 +37,11 @@ class ScriptedRover:
         heading_gain: steer angle per radian of heading error.
         lateral_gain: steer angle per metre of lateral distance.
         max_steer: largest steer angle commanded, radians.
-        drive: wheel action (1 = 90 deg/s, 0.157 m/s on 0.1 m wheels).
+        drive: wheel action (1 = 90 deg/s, 0.267 m/s on 0.17 m wheels).
     """
 
     def __init__(self, heading_gain: float = 1.0, lateral_gain: float = 1.5, max_steer: float = 0.5,
-                 drive: float = 1.0):
+                 drive: float = 0.62):
         self.heading_gain = heading_gain
         self.lateral_gain = lateral_gain
         self.max_steer = max_steer
@@ -62,13 +64,12 @@ class ScriptedRover:
 
 
 def run_episode(env: NewtonVecEnv, controller: ScriptedRover, steps: int) -> tuple[float, np.ndarray]:
-    """Run ``steps`` env steps from a reset; returns the mean progress and each world's mean progress."""
+    """Run ``steps`` env steps from a reset (at most one episode); returns the mean and each world's
+    progress after the last step (the episode's score when ``steps`` is the episode length)."""
     obs = env.reset()
-    total = np.zeros(env.num_envs)
     for _ in range(steps):
         obs, _, _, infos = env.step(controller(obs))
-        total += np.array([info["progress"] for info in infos])
-    per_world = total / steps
+    per_world = np.array([info["progress"] for info in infos])
     return float(per_world.mean()), per_world
 
 
@@ -85,7 +86,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, float]:
     results = {}
     for degradation in (None, "wheel_failure"):
         env = make_vec_env("PlanetaryTraversal-v0", num_envs=args.worlds, device=args.device, seed=args.seed,
-                           degradation=degradation, randomize=not args.no_randomize)
+                           degradation=degradation, randomize=not args.no_randomize, proprio="joints",
+                           episode_steps=round(args.seconds / 0.04))
         steps = round(args.seconds / env.control_dt)
         mean, per_world = run_episode(env, controller, steps)
         env.close()

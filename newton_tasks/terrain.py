@@ -2,8 +2,12 @@
 
 Feature kinds follow TASKS.md section 1: slopes, steps, rough ground, discrete obstacles, rocks, pits
 and waves. Feature tiles alternate with lightly rough ones (a checkerboard), and each feature tile
-draws a difficulty in [0, 1] that places it within the TASKS.md ranges (a 0.05 m step at 0, a 0.2 m
-step at 1), so every course mixes easy and hard ground. Slopes and steps run across one axis of
+draws a difficulty in [0, 1] that places it within its range (a 0.05 m step at 0, a 0.12 m step at
+1), so every course mixes easy and hard ground. Steps, obstacles, rocks and pits stop below the
+rover's 0.17 m wheel radius (TASKS.md's 0.2 m steps and 0.4 m obstacles were 1-4 radii of the old
+0.1 m wheels, many impassable), and slopes stop at 0.3 (TASKS.md's 0.5 is steeper than the lowest
+randomised wheel friction, 0.4, can climb), so a nominal rover can cross the course at the target
+speed. Slopes and steps run across one axis of
 their tile (a ridge or a trench). Every tile has a flat spawn pad at its centre and meets its
 neighbours at height zero, so the course is continuous. One heightfield is shared by all worlds
 (MuJoCo-Warp collides against it at a cost that does not grow with its size); worlds differ by the
@@ -30,7 +34,7 @@ MARS_RED = (0.72, 0.42, 0.26)
 class TerrainConfig:
     """Size and feature ranges of the obstacle course (lengths in metres, slopes as rise / run)."""
 
-    size: float = 64.0
+    size: float = 96.0
     """Side length of the square course, centred on the origin."""
     resolution: float = 0.1
     """Grid spacing of the heightfield."""
@@ -39,21 +43,22 @@ class TerrainConfig:
     pad_radius: float = 0.6
     """Half side of the flat spawn pad at each tile centre."""
     spawn_extent: float = 12.0
-    """Spawn pads lie within +-spawn_extent of the origin: 120 s at 0.16 m/s stays on the course."""
+    """Spawn pads lie within +-spawn_extent of the origin: 120 s at the rover's top speed (0.267 m/s)
+    stays on the course."""
     features: tuple[str, ...] = FEATURES
     """Kinds to draw feature tiles from (uniformly)."""
     feature_spacing: bool = True
     """Feature tiles on a checkerboard, with lightly rough tiles between them: a rover meets a
     feature every other tile (~2-3 per 120-s episode) rather than on every tile."""
-    slope: tuple[float, float] = (0.2, 0.5)
-    step_height: tuple[float, float] = (0.05, 0.2)
+    slope: tuple[float, float] = (0.1, 0.3)
+    step_height: tuple[float, float] = (0.05, 0.12)
     step_width: tuple[float, float] = (0.4, 0.8)
     rough_height: tuple[float, float] = (0.02, 0.1)
-    obstacle_height: tuple[float, float] = (0.1, 0.4)
+    obstacle_height: tuple[float, float] = (0.05, 0.15)
     obstacle_size: tuple[float, float] = (0.15, 0.5)
-    rock_height: tuple[float, float] = (0.05, 0.25)
+    rock_height: tuple[float, float] = (0.05, 0.15)
     rock_radius: tuple[float, float] = (0.1, 0.35)
-    pit_depth: tuple[float, float] = (0.05, 0.25)
+    pit_depth: tuple[float, float] = (0.05, 0.15)
     pit_size: tuple[float, float] = (0.3, 0.9)
     wave_amplitude: tuple[float, float] = (0.05, 0.2)
     background_rough: float = 0.02

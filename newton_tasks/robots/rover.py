@@ -37,7 +37,7 @@ FRONT_RIGHT_STEER = JOINT_NAMES.index("steer_fr")
 
 @dataclass(frozen=True)
 class DriveSpec:
-    """One group of joint drives (SRB actuator values)."""
+    """One group of joint drives (SRB's Nifty actuator values: gains, effort, speed cap, armature, friction)."""
 
     kp: float
     kd: float
@@ -48,12 +48,20 @@ class DriveSpec:
     """Wheels: target speed = scale * a [rad/s]; others: target = q + scale * a [rad]."""
     limit: float | None
     """Symmetric position limit [rad], or None for a continuous joint."""
+    armature: float
+    """Reflected motor inertia [kg m^2]."""
+    friction: float
+    """Joint (Coulomb) friction [N m]."""
 
 
-WHEEL_DRIVE = DriveSpec(kp=0.0, kd=80.0, effort=80.0, max_speed=np.pi / 2, action_scale=1.5708, limit=None)
-STEER_DRIVE = DriveSpec(kp=100.0, kd=50.0, effort=200.0, max_speed=np.pi / 6, action_scale=0.7854, limit=np.pi / 2)
-YAW_DRIVE = DriveSpec(kp=1250.0, kd=750.0, effort=50.0, max_speed=np.pi / 12, action_scale=0.5236, limit=np.pi / 6)
-ROLL_DRIVE = DriveSpec(kp=15000.0, kd=5000.0, effort=50.0, max_speed=np.pi / 12, action_scale=0.2618, limit=np.pi / 12)
+WHEEL_DRIVE = DriveSpec(kp=0.0, kd=80.0, effort=80.0, max_speed=np.pi / 2, action_scale=1.5708, limit=None,
+                        armature=1.0, friction=2.0)
+STEER_DRIVE = DriveSpec(kp=100.0, kd=50.0, effort=200.0, max_speed=np.pi / 6, action_scale=0.7854, limit=np.pi / 2,
+                        armature=2.0, friction=0.5)
+YAW_DRIVE = DriveSpec(kp=1250.0, kd=750.0, effort=200.0, max_speed=np.pi / 12, action_scale=0.5236, limit=np.pi / 6,
+                      armature=100.0, friction=40.0)
+ROLL_DRIVE = DriveSpec(kp=15000.0, kd=5000.0, effort=200.0, max_speed=np.pi / 12, action_scale=0.2618,
+                       limit=np.pi / 12, armature=75.0, friction=60.0)
 
 JOINT_DRIVES = (WHEEL_DRIVE,) * 4 + (STEER_DRIVE,) * 4 + (YAW_DRIVE,) * 2 + (ROLL_DRIVE,) * 2
 """Drive of each actuated joint, in action order."""
@@ -73,7 +81,9 @@ class RoverGeometry:
     """Steer joints at +-track_half across the axle."""
     wheel_drop: float = 0.04
     """Wheel centre below its steer joint."""
-    wheel_radius: float = 0.10
+    wheel_radius: float = 0.17
+    """At the 90 deg/s wheel cap: 0.267 m/s top speed, so the 0.15 m/s target is 56% of it, and steps
+    and obstacles of the course (up to 0.12 m / 0.15 m) stay below one wheel radius."""
     gimbal_mass: float = 0.5
     axle_mass: float = 1.0
     steer_mass: float = 0.25
@@ -100,15 +110,13 @@ def add_rover(
     *,
     base_height: float = 0.0,
     wheel_mu: float = 0.8,
-    armature: float = 0.1,
 ) -> dict[str, int]:
     """Add one rover to ``builder``: free base, chassis at ride height above ``base_height``.
 
     Wheel drives are built as POSITION_VELOCITY actuators with zero stiffness so that a wheel can be
     locked at run time by raising its stiffness (MuJoCo fixes the actuator set at build time).
-    ``armature`` is the reflected inertia of the geared joint motors [kg m^2]; it keeps the stiff
-    SRB drive gains stable at 100 Hz solver steps. Returns the builder's joint index of every
-    actuated joint, by name.
+    Every joint gets its drive's armature and friction (SRB's values). Returns the builder's joint
+    index of every actuated joint, by name.
     """
     g = geometry
     hx, hy, hz = g.chassis_half
@@ -142,7 +150,8 @@ def add_rover(
                 effort_limit=drive.effort,
                 limit_lower=-drive.limit if limited else None,
                 limit_upper=drive.limit if limited else None,
-                armature=armature,
+                armature=drive.armature,
+                friction=drive.friction,
                 actuator_mode=newton.JointTargetMode.POSITION_VELOCITY,
                 label=name,
             )

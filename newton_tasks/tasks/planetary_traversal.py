@@ -1,11 +1,25 @@
 """``PlanetaryTraversal-v0``: a rover tracks 0.15 m/s along a line across a Martian obstacle course.
 
 TASKS.md section 1: Mars gravity, 25 Hz control (0.02 s x 2), 120 s episodes that only truncate.
-Twelve joint drives (``robots/rover.py``) on MuJoCo-Warp, which holds wheel speed under load. At
-reset each world stores its start position and heading; the line runs through them. Progress is the
-velocity-progress term ``V = exp(-|lat|) * exp(-min(v.d - 0.15, 0)^2 / 0.05)``. The degradation
-``wheel_failure`` seizes the front-right wheel: its steering and drive joints hold the positions
-they had at the moment of failure and ignore their actions.
+Twelve joint drives (``robots/rover.py``, SRB's gains, effort, armature and friction) on MuJoCo-Warp,
+which holds wheel speed under load; the 0.15 m/s target is 56% of the rover's 0.267 m/s top speed.
+At reset each world stores its start position and heading; the line runs through them.
+
+Progress is the distance made good along the line against what the target speed would have covered
+in the same time, times a lateral factor: ``clip(s / (0.15 t), 0, 1) * exp(-|lat|)`` for the distance
+``s`` along the line from the start, the elapsed time ``t`` and the lateral offset ``lat`` [m]. The
+episode scores its final value (``episode_progress = "final"``): a parked rover scores 0, one that
+keeps the target speed on the line 1. The reward keeps SRB's velocity-progress term
+``V = exp(-|lat|) * exp(-min(v.d - 0.15, 0)^2 / 0.05)``, which a parked rover already gets 0.64 of.
+
+The degradation ``wheel_failure`` seizes the front-right wheel: its steering joint at a fixed
+``SEIZED_STEER_ANGLE`` (20 deg, toed in to the left, whenever the failure strikes) and its drive at
+zero speed; both ignore their actions.
+
+Observations: ``state`` (7) = lateral offset / 2 clipped to +-1, rot6d robot->line heading;
+``proprio`` = SRB's IMU only (linear acceleration and angular velocity, body frame, 6) by default;
+``proprio="joints"`` adds the 12 joint positions and 12 velocities (30), which show a seized wheel
+directly.
 """
 
 from __future__ import annotations
@@ -33,6 +47,10 @@ ROOT_COORDS = wp.constant(7)
 ROOT_DOFS = wp.constant(6)
 
 TERRAINS = ("course", "flat", "incline")
+PROPRIO_SIZES = {"imu": 6, "joints": 6 + 2 * rover.NUM_JOINTS}
+"""``proprio`` observation options and their sizes."""
+SEIZED_STEER_ANGLE = math.radians(20.0)
+"""Angle [rad] at which ``wheel_failure`` seizes the front-right steering joint."""
 
 LOCK_STIFFNESS = 2.0e4
 """Drive stiffness [N m / rad] that holds a seized joint inside 1 mrad under the ~10 N m loads of
@@ -56,6 +74,8 @@ class PlanetaryTraversalConfig(TaskConfig):
         terrain_seed: seed of the course.
         incline_grade: rise over run of the ``"incline"`` terrain (it rises along +x).
         course: sizes and feature ranges of the course.
+        proprio: ``"imu"`` (SRB: IMU acceleration and angular velocity) or ``"joints"`` (also joint
+            positions and velocities).
         solver_iterations, line_search_iterations: MuJoCo-Warp solver limits (MuJoCo's defaults).
             On GPU the slowest world sets the iteration count of all; at 10 / 10 the line search
             sometimes stops early (MuJoCo-Warp prints a warning).
@@ -71,12 +91,15 @@ class PlanetaryTraversalConfig(TaskConfig):
     terrain_seed: int = 0
     incline_grade: float = 0.3
     course: TerrainConfig = TerrainConfig()
+    proprio: str = "imu"
     solver_iterations: int = 100
     line_search_iterations: int = 50
 
     def __post_init__(self) -> None:
         if self.terrain not in TERRAINS:
             raise ValueError(f"terrain must be one of {TERRAINS}, got {self.terrain!r}")
+        if self.proprio not in PROPRIO_SIZES:
+            raise ValueError(f"proprio must be one of {sorted(PROPRIO_SIZES)}, got {self.proprio!r}")
 
 
 @wp.kernel
@@ -112,13 +135,36 @@ def _line_frame(p: wp.vec3, start: wp.vec3, heading: wp.vec3):
     return heading[0] * r[1] - heading[1] * r[0]
 
 
+@wp.func
+def traversal_reward(rate: float, lateral: float, speed_along: float, up_z: float, target_speed: float):
+    """Sum of SRB's five terms (unnormalised) from the mean squared action change, the lateral offset [m],
+    the velocity along the line [m/s] and the z of the body's up axis (< 0: rolled or pitched past 90 deg)."""
+    lat = wp.abs(lateral)
+    shortfall = wp.min(speed_along - target_speed, 0.0)
+    velocity_progress = wp.exp(-lat) * wp.exp(-shortfall * shortfall / 0.05)
+    r = rewards.linear(rate, -0.05, 4.0)
+    r += rewards.linear(1.0 - wp.exp(-lat), -1.0, 4.0)
+    r += rewards.linear(velocity_progress, 8.0, 8.0)
+    r += rewards.linear(velocity_progress * (1.0 - wp.tanh(rate / 0.2)), 32.0, 32.0)
+    r += rewards.threshold_above(-up_z, 0.0, -16.0)
+    return r
+
+
+@wp.func
+def traversal_progress(along: float, lateral: float, elapsed: float, target_speed: float):
+    """``clip(along / (target_speed * elapsed), 0, 1) * exp(-|lateral|)``: distance made good [m] against
+    what the target speed would have covered in ``elapsed`` seconds, times a lateral factor."""
+    made_good = wp.clamp(along / (target_speed * wp.max(elapsed, 1.0e-6)), 0.0, 1.0)
+    return made_good * wp.exp(-wp.abs(lateral))
+
+
 @wp.kernel
 def _evaluate_kernel(
     root_body: wp.array[wp.int32], body_q: wp.array[wp.transform], body_qd: wp.array[wp.spatial_vector],
     gravity: wp.array[wp.vec3], control_dt: float, target_speed: float,
     actions: wp.array2d[float], last_actions: wp.array2d[float],
     start: wp.array[wp.vec3], heading: wp.array[wp.vec3],
-    prev_velocity: wp.array[wp.vec3], imu_acceleration: wp.array[wp.vec3],
+    prev_velocity: wp.array[wp.vec3], imu_acceleration: wp.array[wp.vec3], elapsed_steps: wp.array[wp.int32],
     reward: wp.array[float], progress: wp.array[float], terminated: wp.array[wp.bool],
 ):
     w = wp.tid()
@@ -134,18 +180,14 @@ def _evaluate_kernel(
         da = actions[w, i] - last_actions[w, i]
         rate += da * da
     rate = rate / float(NUM_JOINTS)
-    lat = wp.abs(_line_frame(wp.transform_get_translation(X), start[w], heading[w]))
-    shortfall = wp.min(wp.dot(v, heading[w]) - target_speed, 0.0)
-    velocity_progress = wp.exp(-lat) * wp.exp(-shortfall * shortfall / 0.05)
+    p = wp.transform_get_translation(X)
+    lat = _line_frame(p, start[w], heading[w])
     up_z = wp.quat_rotate(rot, wp.vec3(0.0, 0.0, 1.0))[2]
-    r = rewards.linear(rate, -0.05, 4.0)
-    r += rewards.linear(1.0 - wp.exp(-lat), -1.0, 4.0)
-    r += rewards.linear(velocity_progress, 8.0, 8.0)
-    r += rewards.linear(velocity_progress * (1.0 - wp.tanh(rate / 0.2)), 32.0, 32.0)
-    if up_z < 0.0:  # |roll| or |pitch| beyond 90 degrees
-        r += -16.0
-    reward[w] = r / REWARD_NORMALISER
-    progress[w] = velocity_progress
+    reward[w] = traversal_reward(rate, lat, wp.dot(v, heading[w]), up_z, target_speed) / REWARD_NORMALISER
+    n = elapsed_steps[w] + 1
+    elapsed_steps[w] = n
+    along = wp.dot(p - start[w], heading[w])
+    progress[w] = traversal_progress(along, lat, float(n) * control_dt, target_speed)
     terminated[w] = False
 
 
@@ -171,9 +213,10 @@ def _observe_kernel(
     for i in range(3):
         proprio_obs[w, i] = imu_acceleration[w][i]
         proprio_obs[w, 3 + i] = omega[i]
-    for j in range(NUM_JOINTS):
-        proprio_obs[w, 6 + j] = joint_q[coord_index[w, j]]
-        proprio_obs[w, 6 + NUM_JOINTS + j] = joint_qd[dof_index[w, j]]
+    if proprio_obs.shape[1] > 6:
+        for j in range(NUM_JOINTS):
+            proprio_obs[w, 6 + j] = joint_q[coord_index[w, j]]
+            proprio_obs[w, 6 + NUM_JOINTS + j] = joint_qd[dof_index[w, j]]
 
 
 @wp.kernel
@@ -185,12 +228,13 @@ def _reset_kernel(
     locked: wp.array2d[wp.int32], lock_q: wp.array2d[float],
     joint_q: wp.array[float], joint_qd: wp.array[float], target_q: wp.array[float], target_qd: wp.array[float],
     start: wp.array[wp.vec3], heading: wp.array[wp.vec3], heading_rot: wp.array[wp.quat],
-    prev_velocity: wp.array[wp.vec3], imu_acceleration: wp.array[wp.vec3],
+    prev_velocity: wp.array[wp.vec3], imu_acceleration: wp.array[wp.vec3], elapsed_steps: wp.array[wp.int32],
 ):
     w = wp.tid()
     if not mask[w]:
         return
     s = rng[w]
+    elapsed_steps[w] = 0
     pad = spawn_xyz[wp.min(int(wp.randf(s) * float(spawn_xyz.shape[0])), spawn_xyz.shape[0] - 1)]
     p = wp.vec3(pad[0] + wp.randf(s, -jitter, jitter), pad[1] + wp.randf(s, -jitter, jitter), pad[2] + ride_height)
     yaw = wp.randf(s, -wp.pi, wp.pi)
@@ -233,13 +277,14 @@ class PlanetaryTraversal(Task):
     task_id = "PlanetaryTraversal-v0"
     Config = PlanetaryTraversalConfig
     action_dim = rover.NUM_JOINTS
-    observation_sizes = {"state": 7, "proprio": 6 + 2 * rover.NUM_JOINTS}
+    observation_sizes = {"state": 7, "proprio": PROPRIO_SIZES["imu"]}
+    """SRB's default; ``proprio="joints"`` widens ``proprio`` (the instance's ``observation_sizes``)."""
     gravity = (0.0, 0.0, -3.72)
     root_body = 0
     degradations = {
         "wheel_failure": ActuatorFailure(
             name="wheel_failure",
-            description="the front-right wheel's steering and drive joints seize at their current positions",
+            description="the front-right wheel's steering seizes at 20 deg and its drive at zero speed",
             actuators=(rover.FRONT_RIGHT_WHEEL, rover.FRONT_RIGHT_STEER), mode="lock"),
     }
     default_randomization = Randomization(
@@ -247,11 +292,13 @@ class PlanetaryTraversal(Task):
         push_angular=(math.radians(5.0), math.radians(5.0), math.radians(10.0)),
     )
     reset_notifies_solver = True
+    episode_progress = "final"
     config: PlanetaryTraversalConfig
 
     def __init__(self, num_worlds: int, device: wp.context.Device, config: TaskConfig,
                  randomization: Randomization, seed: int):
         super().__init__(num_worlds, device, config, randomization, seed)
+        self.observation_sizes = {"state": 7, "proprio": PROPRIO_SIZES[self.config.proprio]}
         self.course = _make_course(self.config)
         self.geometry = rover.RoverGeometry()
 
@@ -299,6 +346,7 @@ class PlanetaryTraversal(Task):
         self.heading_rot = wp.zeros(W, dtype=wp.quat, device=dev)
         self.prev_velocity = wp.zeros(W, dtype=wp.vec3, device=dev)
         self.imu_acceleration = wp.zeros(W, dtype=wp.vec3, device=dev)
+        self.elapsed_steps = wp.zeros(W, dtype=wp.int32, device=dev)
         self.nominal_gains = {k: getattr(model, k).numpy().copy()
                               for k in ("joint_target_ke", "joint_target_kd", "joint_effort_limit")}
 
@@ -314,7 +362,7 @@ class PlanetaryTraversal(Task):
         wp.launch(_evaluate_kernel, dim=self.num_worlds, device=self.sim.device, inputs=[
             self.root_bodies, s.body_q, s.body_qd, self.sim.model.gravity, self.config.control_dt,
             self.config.target_speed, self.actions, self.last_actions, self.start, self.heading,
-            self.prev_velocity, self.imu_acceleration,
+            self.prev_velocity, self.imu_acceleration, self.elapsed_steps,
         ], outputs=[self.reward, self.progress, self.terminated])
 
     def observe(self) -> None:
@@ -330,25 +378,35 @@ class PlanetaryTraversal(Task):
             mask, self.rng, self.spawn_xyz, c.spawn_jitter, self.geometry.ride_height + 0.02,
             self.coord_stride, self.dof_stride, self.coord_index, self.dof_index, self.locked, self.lock_q,
         ], outputs=[s.joint_q, s.joint_qd, ctrl.joint_target_q, ctrl.joint_target_qd,
-                    self.start, self.heading, self.heading_rot, self.prev_velocity, self.imu_acceleration])
+                    self.start, self.heading, self.heading_rot, self.prev_velocity, self.imu_acceleration,
+                    self.elapsed_steps])
         newton.eval_fk(self.sim.model, s.joint_q, s.joint_qd, s, mask=mask)
 
     def apply_degradation(self, degradation: Degradation | None, worlds: np.ndarray) -> None:
-        """Seize (or free) the degradation's joints in ``worlds`` at their current positions.
+        """Seize (or free) the degradation's joints in ``worlds``: the steering joint at
+        ``SEIZED_STEER_ANGLE`` (it is moved there now), the wheel where it is (zero speed).
 
         A seized joint's drive is made stiff (``LOCK_*``) and its target pinned, so it resists motion;
         its action is ignored by the action kernel.
         """
-        model = self.sim.model
+        model, state = self.sim.model, self.sim.state
         locked = self.locked.numpy()
         lock_q = self.lock_q.numpy()
         locked[worlds] = 0
         if degradation is not None:
             joints = list(degradation.actuators)
-            q = self.sim.state.joint_q.numpy()[self.coord_index.numpy()]
+            coords = self.coord_index.numpy()
+            joint_q, joint_qd = state.joint_q.numpy(), state.joint_qd.numpy()
             sel = np.ix_(worlds, joints)
             locked[sel] = 1
-            lock_q[sel] = q[sel]
+            lock_q[sel] = joint_q[coords][sel]
+            if rover.FRONT_RIGHT_STEER in joints:
+                lock_q[worlds, rover.FRONT_RIGHT_STEER] = SEIZED_STEER_ANGLE
+                joint_q[coords[worlds, rover.FRONT_RIGHT_STEER]] = SEIZED_STEER_ANGLE
+                joint_qd[self.dof_index_np[sel]] = 0.0
+                state.joint_q.assign(joint_q)
+                state.joint_qd.assign(joint_qd)
+                newton.eval_fk(model, state.joint_q, state.joint_qd, state)
         gains = {k: v.copy() for k, v in self.nominal_gains.items()}
         dofs = self.dof_index_np[locked.astype(bool)]
         gains["joint_target_ke"][dofs] = LOCK_STIFFNESS

@@ -12,6 +12,7 @@ from gymnasium.utils.env_checker import check_env
 
 from newton_tasks import make_vec_env
 from newton_tasks.robots import rover
+from newton_tasks.tasks.planetary_traversal import SEIZED_STEER_ANGLE
 from newton_tasks.terrain import FEATURES, TerrainConfig, generate_course
 
 TASK = "PlanetaryTraversal-v0"
@@ -37,6 +38,7 @@ def root_pose(env) -> tuple[np.ndarray, np.ndarray]:
 
 
 def joint_positions(obs: dict[str, np.ndarray]) -> np.ndarray:
+    """Joint positions from the ``proprio="joints"`` observation."""
     return obs["proprio"][:, 6:6 + rover.NUM_JOINTS]
 
 
@@ -54,21 +56,23 @@ FLAT_STEPS = 150  # 6 s
 
 @pytest.fixture(scope="module")
 def flat_drive():
-    """Four nominal worlds on flat ground: straight, steer left, steer right, straight with wheel_failure."""
-    env = make_vec_env(TASK, num_envs=4, device="cpu", randomize=False, seed=0, terrain="flat")
+    """Five nominal worlds on flat ground: straight, steer left, steer right, straight with wheel_failure,
+    and parked (zero action)."""
+    env = make_vec_env(TASK, num_envs=5, device="cpu", randomize=False, seed=0, terrain="flat", proprio="joints")
     obs = env.reset()
     env.set_degradation("wheel_failure", worlds=[3])
-    steer = np.array([0.0, 0.3, -0.3, 0.0])
+    steer = np.array([0.0, 0.3, -0.3, 0.0, 0.0])
     p0, yaw0 = root_pose(env)
     for _ in range(FLAT_STEPS):
         q = joint_positions(obs)
-        actions = np.zeros((4, 12), np.float32)
-        actions[:, 0:4] = DRIVE
+        actions = np.zeros((5, 12), np.float32)
+        actions[:4, 0:4] = DRIVE
         # four-wheel steering toward +-0.3 rad: fronts into the turn, rears against it
-        actions[:, 4:8] = (steer[:, None] * np.array([1.0, 1.0, -1.0, -1.0]) - q[:, 4:8]) / 0.7854
-        obs, _, _, _ = env.step(actions)
+        actions[:4, 4:8] = (steer[:4, None] * np.array([1.0, 1.0, -1.0, -1.0]) - q[:4, 4:8]) / 0.7854
+        obs, _, _, infos = env.step(actions)
     p1, yaw1 = root_pose(env)
-    yield {"env": env, "p0": p0, "p1": p1, "yaw_change": np.angle(np.exp(1j * (yaw1 - yaw0)))}
+    yield {"env": env, "p0": p0, "p1": p1, "yaw_change": np.angle(np.exp(1j * (yaw1 - yaw0))),
+           "progress": np.array([info["progress"] for info in infos]), "steer_q": joint_positions(obs)[:, 4:8]}
     env.close()
 
 
@@ -79,6 +83,17 @@ def test_drives_straight_at_commanded_speed(flat_drive):
     expected = DRIVE * WHEEL_SPEED_PER_ACTION * rover.RoverGeometry().wheel_radius
     assert abs(speed - expected) < 0.1 * expected, (speed, expected)
     assert abs(lateral[0]) < 0.02 and abs(flat_drive["yaw_change"][0]) < 0.02
+
+
+def test_target_speed_is_at_most_60_percent_of_top_speed():
+    top = WHEEL_SPEED_PER_ACTION * rover.RoverGeometry().wheel_radius
+    assert 0.15 <= 0.6 * top
+
+
+def test_progress_is_one_on_the_line_at_speed_and_zero_parked(flat_drive):
+    """World 0 drives the line above the target speed, world 4 stays parked."""
+    progress = flat_drive["progress"]
+    assert progress[0] > 0.95 and progress[4] < 0.02, progress
 
 
 def test_steering_turns_the_expected_way(flat_drive):
@@ -95,12 +110,13 @@ def test_wheel_failure_changes_straight_line_drift(flat_drive):
     assert yaw[3] < -0.1 and lateral[3] < lateral[0] - 0.03, "a seized front-right wheel drags the rover right"
     assert along[3] < 0.9 * along[0], "a seized wheel slows the rover"
     assert abs(yaw[3] - yaw[0]) > 5 * max(abs(yaw[0]), 0.01)
+    assert flat_drive["steer_q"][3, 1] == pytest.approx(SEIZED_STEER_ANGLE, abs=1e-3)
 
 
 def test_wheel_failure_switches_off_at_run_time(flat_drive):
     env = flat_drive["env"]
     env.set_degradation(None)
-    actions = np.zeros((4, 12), np.float32)
+    actions = np.zeros((env.num_envs, 12), np.float32)
     actions[:, rover.FRONT_RIGHT_STEER] = 1.0
     actions[:, rover.FRONT_RIGHT_WHEEL] = 1.0
     before = joint_positions(env.step(actions)[0])
@@ -144,7 +160,7 @@ LOCK_STEPS = 750  # 30 s of random actions on seized joints
 def random_rollout():
     """64 randomised worlds on the course, random actions, 16 s episodes (resets and re-randomisation
     included); wheel_failure in half the worlds from 1 s on."""
-    env = make_vec_env(TASK, num_envs=ROLLOUT_WORLDS, device="cpu", seed=7, episode_steps=400)
+    env = make_vec_env(TASK, num_envs=ROLLOUT_WORLDS, device="cpu", seed=7, episode_steps=400, proprio="joints")
     course = env.task.course
     rng = np.random.default_rng(0)
     failed = np.arange(ROLLOUT_WORLDS) % 2 == 1
@@ -157,7 +173,8 @@ def random_rollout():
     for step in range(ROLLOUT_STEPS):
         if step == 25:
             env.set_degradation("wheel_failure", worlds=np.flatnonzero(failed))
-            lock_q = joint_positions(obs)[:, SEIZED].copy()
+            lock_q = joint_positions(obs)[:, SEIZED].copy()  # the wheel seizes where it is,
+            lock_q[:, 1] = SEIZED_STEER_ANGLE  # the steer at the fixed angle
         obs, _, dones, _ = env.step(rng.uniform(-1, 1, (ROLLOUT_WORLDS, 12)).astype(np.float32))
         stats["episodes"] += int(dones.sum())
         q = joint_positions(obs)
@@ -197,19 +214,20 @@ SCRIPTED_STEPS = 750  # 30 s
 
 def test_scripted_controller_solves_and_failure_hurts():
     scripted = _load_example()
-    env = make_vec_env(TASK, num_envs=16, device="cpu", seed=11)
+    env = make_vec_env(TASK, num_envs=16, device="cpu", seed=11, proprio="joints")
     failed = np.arange(16) >= 8
     env.set_degradation("wheel_failure", worlds=np.flatnonzero(failed))
     _, per_world = scripted.run_episode(env, scripted.ScriptedRover(), SCRIPTED_STEPS)
     env.close()
     nominal, degraded = per_world[~failed].mean(), per_world[failed].mean()
-    assert nominal >= 0.7, nominal
+    assert nominal >= 0.8, nominal
     assert degraded < nominal - 0.1, (nominal, degraded)
 
 
 # ---------------------------------------------------------------- env contract
 def test_vec_env_contract(check_vec_env_contract):
     env = make_vec_env(TASK, num_envs=3, device="cpu", seed=0, episode_steps=5)
+    assert env.observation_space["proprio"].shape == (6,), "SRB's rover proprio is the IMU only"
     check_vec_env_contract(env)
     with pytest.raises(ValueError, match="wheel_failure"):
         env.set_degradation("wheel_falure")
@@ -242,3 +260,5 @@ def test_bad_terrain_options_raise():
         make_vec_env(TASK, num_envs=1, device="cpu", terrain="moon")
     with pytest.raises(ValueError, match="features"):
         TerrainConfig(features=("lava",))
+    with pytest.raises(ValueError, match="proprio"):
+        make_vec_env(TASK, num_envs=1, device="cpu", proprio="lidar")

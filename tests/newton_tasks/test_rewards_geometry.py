@@ -7,7 +7,7 @@ import pytest
 import warp as wp
 
 from newton_tasks import geometry, rewards
-from newton_tasks.tasks import orbital_navigation, screwdriving
+from newton_tasks.tasks import orbital_navigation, planetary_traversal, screwdriving
 
 
 @wp.kernel
@@ -167,3 +167,45 @@ def test_screwdriving_reward_terms_and_weights_are_srbs():
 def test_screwdriving_normaliser_is_srbs_rule():
     """max(best, |worst|) per step: best 8 + 12 + 32 + 512 + 4 + 128 + 2048, worst 4 + 4 + 4 + 0.5 + 64 + 256."""
     assert screwdriving.REWARD_PER_STEP_NORMALISER == 2744.0
+
+
+@wp.kernel
+def _traversal_kernel(x: wp.array2d[float], out: wp.array2d[float]):
+    i = wp.tid()
+    out[i, 0] = planetary_traversal.traversal_reward(x[i, 0], x[i, 1], x[i, 2], x[i, 3], 0.15)
+    out[i, 1] = planetary_traversal.traversal_progress(x[i, 4], x[i, 1], x[i, 5], 0.15)
+
+
+def run_traversal(x: np.ndarray) -> np.ndarray:
+    out = wp.zeros((len(x), 2), dtype=float, device="cpu")
+    wp.launch(_traversal_kernel, dim=len(x), inputs=[wp.array(np.asarray(x, np.float32), dtype=float, device="cpu")],
+              outputs=[out], device="cpu")
+    return out.numpy()
+
+
+def test_traversal_reward_terms_and_weights_are_srbs():
+    rng = np.random.default_rng(2)
+    n = 512
+    rate, lat, v, up = rng.uniform(0, 2, n), rng.uniform(-3, 3, n), rng.uniform(-0.3, 0.4, n), rng.uniform(-1, 1, n)
+    got = run_traversal(np.stack([rate, lat, v, up, np.zeros(n), np.ones(n)], 1))[:, 0]
+    V = np.exp(-np.abs(lat)) * np.exp(-np.minimum(v - 0.15, 0) ** 2 / 0.05)
+    expected = (np.clip(-0.05 * rate, -4, 4) + np.clip(-(1 - np.exp(-np.abs(lat))), -4, 4) + np.clip(8 * V, -8, 8)
+                + np.clip(32 * V * (1 - np.tanh(rate / 0.2)), -32, 32) + np.where(up < 0, -16.0, 0.0))
+    np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-5)
+    assert planetary_traversal.REWARD_NORMALISER == 40.0  # SRB's max(best 8 + 32, |worst| 4 + 4 + 16)
+
+
+def test_traversal_progress_on_hand_made_states():
+    """Columns: along-line distance [m], lateral offset [m], elapsed time [s]."""
+    states = np.array([
+        [0.0, 0.0, 60.0],     # parked on the line
+        [9.0, 0.0, 60.0],     # at 0.15 m/s on the line
+        [12.0, 0.0, 60.0],    # faster: capped at 1
+        [4.5, 0.0, 60.0],     # half the target speed
+        [9.0, 1.0, 60.0],     # at speed, 1 m beside the line
+        [-3.0, 0.0, 60.0],    # backwards
+    ])
+    x = np.zeros((len(states), 6))
+    x[:, 4], x[:, 1], x[:, 5] = states[:, 0], states[:, 1], states[:, 2]
+    progress = run_traversal(x)[:, 1]
+    np.testing.assert_allclose(progress, [0.0, 1.0, 1.0, 0.5, np.exp(-1.0), 0.0], atol=1e-5)

@@ -1,0 +1,130 @@
+"""Reference scores of the three Newton tasks: zero action, uniform random action, and the scripted
+controller on the nominal and on the degraded robot.
+
+    python examples/task_baselines.py                      # 16 worlds, about 5 minutes on one CPU core
+    python examples/task_baselines.py --worlds 4 --traversal-seconds 30   # a quick look
+
+Every score is the mean episode progress as ``sb3_dreamer.evaluation.evaluate_progress`` scores it
+(``info["episode"]["progress"]``: the mean of per-step progress for orbital navigation, the final
+value for traversal and screwdriving), over ``--worlds`` randomised worlds x one episode each. The
+four policies of a task run on the same worlds: each gets a fresh env with the same seed, so the same
+physics draws and start states (the degraded run adds the task's failure). Episodes are the tasks'
+own (30 s orbital, 15 s screwdriving) except traversal, cut to ``--traversal-seconds`` (60 s by
+default, from 120 s) to keep the run short. The last lines printed are one per task:
+``<task id> zero <z> random <r> scripted <s> degraded <d>``; ``--out`` gets the same table in Markdown.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from newton_tasks import get_task_class, make_vec_env
+from sb3_dreamer.evaluation import evaluate_progress
+from scripted_rover import ScriptedRover
+from scripted_screwdriver import ScriptedScrewdriver
+from scripted_spacecraft import ScriptedSpacecraft
+
+POLICIES = ("zero", "random", "scripted", "degraded")
+
+
+class Policy:
+    """The ``predict`` that ``evaluate_progress`` calls, around a function of the observations.
+
+    ``on_reset(obs)`` runs at the first step (every world starts an episode together).
+    """
+
+    def __init__(self, act: Callable[[dict[str, np.ndarray]], np.ndarray],
+                 on_reset: Callable[[dict[str, np.ndarray]], None] | None = None):
+        self.act = act
+        self.on_reset = on_reset
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True) -> tuple[np.ndarray, None]:
+        if self.on_reset is not None and state is None:
+            self.on_reset(obs)
+        return self.act(obs), True
+
+
+def zero_policy(action_dim: int) -> Policy:
+    return Policy(lambda obs: np.zeros((len(next(iter(obs.values()))), action_dim), np.float32))
+
+
+def random_policy(action_dim: int, seed: int) -> Policy:
+    rng = np.random.default_rng(seed)
+    return Policy(lambda obs: rng.uniform(-1, 1, (len(next(iter(obs.values()))), action_dim)).astype(np.float32))
+
+
+def scripted_policy(task_id: str) -> Policy:
+    if task_id == "OrbitalNavigation-v0":
+        return Policy(ScriptedSpacecraft())
+    if task_id == "PlanetaryTraversal-v0":
+        return Policy(ScriptedRover())
+    controller = ScriptedScrewdriver()
+    return Policy(controller, on_reset=controller.reset)
+
+
+TASKS: dict[str, dict[str, Any]] = {
+    "OrbitalNavigation-v0": {"degradation": "thruster_failure"},
+    "PlanetaryTraversal-v0": {"degradation": "wheel_failure", "overrides": {"proprio": "joints"}},
+    "Screwdriving-v0": {"degradation": "tool_misalignment"},
+}
+"""Each task's failure and env options (the scripted rover reads its steering angles, ``proprio="joints"``)."""
+
+
+def score(task_id: str, policy: Policy, worlds: int, seed: int, degradation: str | None,
+          overrides: dict[str, Any]) -> float:
+    """Mean episode progress of ``policy`` over ``worlds`` worlds x one episode."""
+    env = make_vec_env(task_id, num_envs=worlds, device="cpu", seed=seed, degradation=degradation, **overrides)
+    steps = env.task.config.episode_steps
+    scores = evaluate_progress(policy, env, n_episodes=worlds, max_steps=steps)
+    env.close()
+    return float(np.mean(scores))
+
+
+def markdown(results: dict[str, dict[str, float]], worlds: int, traversal_seconds: float) -> str:
+    lines = [f"Mean episode progress, {worlds} randomised worlds x one episode, same worlds per row "
+             f"(`python examples/task_baselines.py`; traversal episodes {traversal_seconds:g} s).", "",
+             "| task | zero action | random action | scripted, nominal | scripted, degraded |", "|---|---|---|---|---|"]
+    for task_id, row in results.items():
+        lines.append(f"| `{task_id}` | " + " | ".join(f"{row[p]:.3f}" for p in POLICIES) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--worlds", type=int, default=16)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--traversal-seconds", type=float, default=60.0)
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
+    parser.add_argument("--out", type=Path, default=None, help="write the table as Markdown here")
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    results: dict[str, dict[str, float]] = {}
+    for task_id in args.tasks:
+        spec = TASKS[task_id]
+        overrides = dict(spec.get("overrides", {}))
+        if task_id == "PlanetaryTraversal-v0":
+            overrides["episode_steps"] = round(args.traversal_seconds / 0.04)
+        start = time.perf_counter()
+        action_dim = get_task_class(task_id).action_dim
+        policies = {"zero": (zero_policy(action_dim), None), "random": (random_policy(action_dim, args.seed), None),
+                    "scripted": (scripted_policy(task_id), None),
+                    "degraded": (scripted_policy(task_id), spec["degradation"])}
+        results[task_id] = {name: score(task_id, policy, args.worlds, args.seed, degradation, overrides)
+                            for name, (policy, degradation) in policies.items()}
+        print(f"{task_id}: {time.perf_counter() - start:.0f} s", flush=True)
+    if args.out is not None:
+        args.out.write_text(markdown(results, args.worlds, args.traversal_seconds))
+    for task_id, row in results.items():
+        print(f"{task_id} " + " ".join(f"{name} {row[name]:.3f}" for name in POLICIES))
+
+
+if __name__ == "__main__":
+    main()
