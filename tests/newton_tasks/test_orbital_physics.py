@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -212,3 +215,19 @@ def test_observations_let_a_scripted_controller_track_the_target_until_thrusters
     _, failed_spin = run_controller("thruster_failure", translation_controller)
     assert idle_progress < 0.2 and tracked > 0.9
     assert failed_spin > 3.0 * spin, "without thrusters 0-2 the pairs no longer cancel their torques"
+
+
+def test_task_baselines_prints_one_line_per_task(monkeypatch, capsys, tmp_path):
+    """``examples/task_baselines.py`` on orbital navigation (4 worlds): its last line, its table, its order."""
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[2] / "examples"))
+    import task_baselines
+
+    monkeypatch.setattr("sys.argv", ["task_baselines.py", "--tasks", "OrbitalNavigation-v0", "--worlds", "4",
+                                     "--out", str(tmp_path / "table.md")])
+    task_baselines.main()
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    match = re.fullmatch(r"OrbitalNavigation-v0 zero (\S+) random (\S+) scripted (\S+) degraded (\S+)", last)
+    assert match, last
+    zero, random, scripted, degraded = map(float, match.groups())
+    assert scripted > 0.9 and scripted > max(zero, random) + 0.5 and degraded < scripted - 0.2
+    assert "| `OrbitalNavigation-v0` |" in (tmp_path / "table.md").read_text()
