@@ -19,9 +19,9 @@ joint positions and velocities. The TCP in observations and IK is always the nom
 
 Rewards (SRB's 13 terms, ``screwdriving_reward``) use the physical tool: the tip's distance to the socket
 floor, the tool axis' alignment with straight down, etc. The bolt rides on its thread axis and cannot
-tilt or drift in this model, so SRB's bolt-tilt term is identically zero (omitted) and its bolt-drift
-term (-256 when the bolt is > 7.5 cm off the nut axis) and the gate of its depth term (bolt near the
-nut and upright) are computed from the bolt but never fire/close. Both bounds still count in the
+tilt or drift in this model: SRB's bolt-tilt term (-64) and bolt-drift term (-256 when the bolt is
+more than 7.5 cm off the nut axis) are computed from the bolt's pose and stay zero, and the depth
+term's gate (bolt near the nut and upright) is always open. Both bounds still count in the
 normaliser, SRB's rule for a finite horizon: ``max(best, |worst|)`` of the per-step term bounds
 (best 2744, worst 332.5) times the episode length, so an episode's return lies in [-1, 1].
 
