@@ -135,6 +135,9 @@ class Task(abc.ABC):
     """Nominal gravity, m/s^2, z up."""
     root_body: ClassVar[int] = 0
     """Index, within one world, of the body that pushes and disturbance wrenches act on."""
+    episode_progress: ClassVar[str] = "mean"
+    """The episode's score in ``info["episode"]["progress"]``: ``"mean"`` of the per-step progress or its
+    ``"final"`` value (for tasks whose progress accumulates, such as a bolt driven home)."""
     degradations: ClassVar[Mapping[str, Degradation]] = {}
     """Failure modes the task supports, by name."""
     default_randomization: ClassVar[Randomization] = Randomization()
@@ -151,7 +154,10 @@ class Task(abc.ABC):
             raise TypeError(f"config must be a {self.Config.__qualname__}, got {type(config).__qualname__}")
         if not isinstance(randomization, Randomization):
             raise TypeError(f"randomization must be a Randomization, got {type(randomization).__qualname__}")
-        config.validate()  # also where a subclass's __post_init__ does not call ours
+        config.validate()
+        if self.episode_progress not in ("mean", "final"):
+            raise ValueError(f"{type(self).__name__}.episode_progress must be 'mean' or 'final', "
+                             f"got {self.episode_progress!r}")
         self.num_worlds = check_int("num_worlds", num_worlds, low=1)
         self.device = device
         self.config = config

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -69,6 +72,45 @@ def test_degradation_can_target_chosen_worlds(orbital_thrusters):
     expected[4, :3] = 0.0
     np.testing.assert_array_equal(health, expected)
     np.testing.assert_array_equal(orbital_thrusters.task.health.numpy(), 1.0)
+
+
+def test_state_observation_holds_the_previous_action_as_srb(orbital_thrusters):
+    env = orbital_thrusters
+    env.seed(0)
+    env.reset()
+    rng = np.random.default_rng(0)
+    first, second = (rng.uniform(-1, 1, (12, 12)).astype(np.float32) for _ in range(2))
+    obs, _, _, _ = env.step(first)
+    np.testing.assert_array_equal(obs["state"][:, :12], 0.0)  # a_{-1} = 0 at the start of an episode
+    obs, _, _, _ = env.step(second)
+    np.testing.assert_array_equal(obs["state"][:, :12], first)
+
+
+def test_observed_action_current_shows_the_action_just_applied():
+    env = make_vec_env("OrbitalNavigation-v0", num_envs=2, device="cpu", randomize=False, seed=0,
+                       observed_action="current")
+    env.reset()
+    action = np.linspace(-1, 1, 24, dtype=np.float32).reshape(2, 12)
+    obs, _, _, _ = env.step(action)
+    np.testing.assert_array_equal(obs["state"][:, :12], action)
+    env.close()
+    with pytest.raises(ValueError, match="observed_action"):
+        make_vec_env("OrbitalNavigation-v0", num_envs=1, device="cpu", observed_action="next")
+
+
+def test_disturbance_wrench_acts_in_the_body_frame(orbital_thrusters):
+    """A +x disturbance force pushes along the body's own x axis, whatever the attitude."""
+    env = orbital_thrusters
+    env.seed(0)
+    env.reset()
+    wrench = np.zeros((12, 6), dtype=np.float32)
+    wrench[:, 0] = 1.0
+    env.task.randomizer.wrench.assign(wrench)
+    obs, _, _, _ = env.step(np.full((12, 12), -1.0, dtype=np.float32))
+    env.reset()  # clears the wrench
+    expected = np.zeros((12, 3))
+    expected[:, 0] = 1.0 / MASS * 0.1
+    np.testing.assert_allclose(obs["state"][:, V_BODY], expected, atol=1e-5)
 
 
 def world_momenta(env) -> tuple[np.ndarray, np.ndarray]:
@@ -173,3 +215,19 @@ def test_observations_let_a_scripted_controller_track_the_target_until_thrusters
     _, failed_spin = run_controller("thruster_failure", translation_controller)
     assert idle_progress < 0.2 and tracked > 0.9
     assert failed_spin > 3.0 * spin, "without thrusters 0-2 the pairs no longer cancel their torques"
+
+
+def test_task_baselines_prints_one_line_per_task(monkeypatch, capsys, tmp_path):
+    """``examples/task_baselines.py`` on orbital navigation (4 worlds): its last line, its table, its order."""
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[2] / "examples"))
+    import task_baselines
+
+    monkeypatch.setattr("sys.argv", ["task_baselines.py", "--tasks", "OrbitalNavigation-v0", "--worlds", "4",
+                                     "--out", str(tmp_path / "table.md")])
+    task_baselines.main()
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    match = re.fullmatch(r"OrbitalNavigation-v0 zero (\S+) random (\S+) scripted (\S+) degraded (\S+)", last)
+    assert match, last
+    zero, random, scripted, degraded = map(float, match.groups())
+    assert scripted > 0.9 and scripted > max(zero, random) + 0.5 and degraded < scripted - 0.2
+    assert "| `OrbitalNavigation-v0` |" in (tmp_path / "table.md").read_text()
