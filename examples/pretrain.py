@@ -13,24 +13,36 @@ statistics and counters; the replay too with ``--checkpoint-replay``) every N st
 
     python examples/pretrain.py --preset quick --checkpoint-every 500 --checkpoint-replay
     python examples/pretrain.py --preset quick --checkpoint-every 500 --checkpoint-replay --resume
+
+With ``--eval-every N`` rank 0 scores the deterministic policy every N steps on ``--eval-worlds``
+fresh seeded worlds (one episode each) and appends a row to ``<run-dir>/curve.csv`` (also logged to
+TensorBoard as ``curve/*``); at the end ``<out>_curve.png`` plots it against env steps and wall time
+with the task's zero-action, random-action and scripted-controller levels on the same worlds.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import pathlib
 import time
 from typing import Any
 
+import task_baselines
 import torch.distributed as dist
+from curves import LearningCurve, plot_curves
 from gymnasium import spaces
 from protocol import PROTOCOLS, Protocol, select_protocol
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 from tasks import DEGRADATIONS, make_env
 
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.checkpoint import CheckpointEvery, RunFolder
 from sb3_dreamer.distributed import DataParallelDreamerV3, DistributedContext, init_distributed
+
+EVAL_SEED = 12345
+"""Seed of the evaluation worlds: every row of a curve, and every run, scores the same worlds."""
 
 
 def policy_for(space: spaces.Space) -> str:
@@ -57,12 +69,13 @@ def resume(run: RunFolder, env: VecEnv, context: DistributedContext, settings: d
 def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int, broken: bool = False,
              device: str = "auto", tensorboard_log: str | None = None, progress_bar: bool = False,
              run: RunFolder | None = None, checkpoint_every: int = 0, checkpoint_replay: bool = False,
-             resume_run: bool = False) -> DreamerV3:
+             resume_run: bool = False, callbacks: list[BaseCallback] | None = None) -> DreamerV3:
     """A DreamerV3 trained for ``steps`` env steps on ``task`` (the broken robot when ``broken``:
     the paper's agent retrained from scratch); data-parallel over ``num_envs`` worlds under torchrun.
 
     With ``checkpoint_every`` it checkpoints into ``run`` (rank 0 writes); with ``resume_run`` it
     continues from ``run``'s newest complete checkpoint, if there is one, up to ``steps``.
+    ``callbacks`` (e.g. a :class:`~curves.LearningCurve`) run after the checkpoint callback.
     """
     context = init_distributed(device)
     if num_envs % context.world_size:
@@ -80,11 +93,34 @@ def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int
                                   "that run, or choose another --run-dir")
         model = DataParallelDreamerV3(policy_for(env.observation_space), env, seed=seed, device=context.device,
                                       tensorboard_log=tensorboard_log, **protocol.model)
-    callback = (CheckpointEvery(run, checkpoint_every, replay=checkpoint_replay, metadata=settings)
-                if checkpoint_every else None)
+    callback = list(callbacks or [])
+    if checkpoint_every:
+        callback.insert(0, CheckpointEvery(run, checkpoint_every, replay=checkpoint_replay, metadata=settings))
     model.learn(max(steps - model.num_timesteps, 0), callback=callback, reset_num_timesteps=not resumed,
                 progress_bar=progress_bar)
     return model
+
+
+def _is_main_rank() -> bool:
+    """Rank 0 under torchrun (``RANK`` unset: a plain run)."""
+    return int(os.environ.get("RANK", "0")) == 0
+
+
+def learning_curve(task: str, args: argparse.Namespace) -> LearningCurve:
+    """The evaluation callback of ``--eval-every``: fresh seeded nominal worlds, rows in ``<run-dir>/curve.csv``."""
+    eval_env = make_env(task, broken=False, num_envs=args.eval_worlds, seed=EVAL_SEED)
+    return LearningCurve(eval_env, args.run_dir / "curve.csv", args.eval_every, seed=EVAL_SEED,
+                         resume=args.resume, verbose=1)
+
+
+def reference_levels(task: str, worlds: int) -> dict[str, float]:
+    """Zero-action, random-action and scripted-controller progress on the evaluation worlds of a
+    Newton task, labelled for the plot; none for the toy, which has no scripted controller."""
+    if task not in task_baselines.TASKS:
+        return {}
+    scores = task_baselines.reference_scores(task, worlds, EVAL_SEED, names=("zero", "random", "scripted"))
+    labels = {"zero": "zero action", "random": "random action", "scripted": "scripted controller"}
+    return {f"{labels[name]} ({value:.2f})": value for name, value in scores.items()}
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -104,9 +140,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="include the replay in checkpoints (one device only), so a resumed run keeps its data")
     parser.add_argument("--run-dir", type=pathlib.Path, help="checkpoint folder (default: <out>_run beside --out)")
     parser.add_argument("--resume", action="store_true", help="continue from the newest complete checkpoint in --run-dir")
+    parser.add_argument("--eval-every", type=int, default=0, metavar="N",
+                        help="score the deterministic policy every N env steps into <run-dir>/curve.csv; 0: never")
+    parser.add_argument("--eval-worlds", type=int, default=16, help="evaluation worlds, one episode each")
     args = parser.parse_args(argv)
-    if args.checkpoint_every < 0:
-        parser.error(f"--checkpoint-every {args.checkpoint_every} must be >= 0")
+    for name in ("checkpoint_every", "eval_every"):
+        if getattr(args, name) < 0:
+            parser.error(f"--{name.replace('_', '-')} {getattr(args, name)} must be >= 0")
+    if args.eval_worlds < 1:
+        parser.error(f"--eval-worlds {args.eval_worlds} must be >= 1")
     if args.run_dir is None:
         args.run_dir = args.out.parent / f"{args.out.stem}_run"
     return args
@@ -118,14 +160,20 @@ def main(argv: list[str] | None = None) -> None:
     task = args.task or protocol.tasks[0]
     steps = args.steps or protocol.pretrain_steps
     run = RunFolder(args.run_dir) if args.checkpoint_every or args.resume else None
+    curve = learning_curve(task, args) if args.eval_every and _is_main_rank() else None
     start = time.perf_counter()
     model = pretrain(protocol, task, steps, args.envs or protocol.pretrain_envs, args.seed,
                      device=args.device, tensorboard_log=args.tensorboard_log, progress_bar=args.progress_bar,
                      run=run, checkpoint_every=args.checkpoint_every, checkpoint_replay=args.checkpoint_replay,
-                     resume_run=args.resume)
+                     resume_run=args.resume, callbacks=[curve] if curve else None)
     model.save(args.out)  # rank 0 writes; the other ranks' save is a no-op
     if model.rank == 0:
         print(f"pre-trained on {task} for {steps} steps in {time.perf_counter() - start:.0f} s -> {args.out}")
+    if curve is not None:
+        png = args.out.parent / f"{args.out.stem}_curve.png"
+        plot_curves(png, {f"DreamerV3, {args.preset} preset": curve.path}, reference_levels(task, args.eval_worlds),
+                    title=f"{task}: pre-training on randomised worlds")
+        print(f"learning curve -> {curve.path}, {png}")
     if dist.is_initialized():
         dist.destroy_process_group()
 

@@ -1,4 +1,5 @@
-"""The two presets of the examples: ``quick`` (a CPU, minutes) and ``paper`` (the paper's protocol)."""
+"""The presets of the examples: ``quick`` (the toy, minutes), ``cpu`` (the Newton tasks on a 2-core CPU,
+hours) and ``paper`` (the paper's protocol, GPUs)."""
 
 from __future__ import annotations
 
@@ -47,6 +48,35 @@ QUICK = Protocol(
     freeze="anchored",
 )
 
+#: Ours, for the three Newton tasks on a 2-core CPU (one torch thread; the update bounds the run:
+#: the tasks simulate at ~1 M env-steps/s for orbital navigation). Departures from the paper, each
+#: measured on ``OrbitalNavigation-v0`` (README, "Pre-training on the CPU"):
+#:   - size1m widths with batch 8 x 32 and imagination from the last 8 of 32 posterior states:
+#:     ~4x cheaper updates than 16 x 64 from every state; noisier gradients, fewer imagined starts.
+#:     The ``debug`` widths of ``presets.CPU`` are ~1.5x cheaper still but too small for 39-D
+#:     observations and 12 thrusters.
+#:   - 32 worlds at ratio 16 instead of 512 at 32: 16 env steps per update, so the replay stays
+#:     fresh while the update is the bottleneck (the simulation is nearly free).
+#:   - learning rate 3e-4 with the recipe's 1000-update warm-up instead of 4e-5: a CPU run makes
+#:     tens of thousands of updates, not the paper's ~600 K.
+#:   - ``actor_max_std=0.4`` instead of 1.0: the actor starts at std 0.36 instead of 0.89, so early
+#:     thrust commands rarely saturate (the setting PPO needed too, ``examples/ppo_baseline.py``);
+#:     with the recipe's bound the craft tumbles away and the replay holds little tracking.
+#:   - compiled loops (``compile=True``), about 20% faster on the CPU after a minute of compiling.
+#: The adaptation half (window, ratio, world-model rate) is provisional until the paper's
+#: comparison is run on these agents.
+CPU = Protocol(
+    tasks=("OrbitalNavigation-v0", "PlanetaryTraversal-v0", "Screwdriving-v0"),
+    model=dict(size="size1m", batch_size=8, batch_length=32, train_ratio=16.0, learning_rate=3e-4,
+               buffer_size=1_000_000, compile=True, config={"imag_last": 8, "actor_max_std": 0.4}),
+    pretrain_envs=32,
+    pretrain_steps=1_000_000,
+    minutes=10.0,
+    train_ratio=256.0,
+    world_model_lr=1e-4,
+    seeds=(0, 1, 2),
+)
+
 #: The paper: size1m, 20 M pre-training steps at ratio 32 on 512 randomised worlds; 60 minutes
 #: of reward-free interaction on one broken world at ratio 2048, world-model rate 4e-6, noise 0.02.
 PAPER = Protocol(
@@ -59,11 +89,11 @@ PAPER = Protocol(
     world_model_lr=4e-6,
 )
 
-PROTOCOLS = {"quick": QUICK, "paper": PAPER}
+PROTOCOLS = {"quick": QUICK, "cpu": CPU, "paper": PAPER}
 
 
 def select_protocol(preset: str) -> Protocol:
-    """The protocol named ``preset``; ``quick`` also keeps torch to one intra-op thread."""
-    if preset == "quick":
-        torch.set_num_threads(1)  # the debug model is launch-bound: more threads only spin
+    """The protocol named ``preset``; ``quick`` and ``cpu`` also keep torch to one intra-op thread."""
+    if preset in ("quick", "cpu"):
+        torch.set_num_threads(1)  # small models are launch-bound: more threads only spin
     return PROTOCOLS[preset]

@@ -77,7 +77,7 @@ TASKS: dict[str, dict[str, Any]] = {
 """Each task's failure and env options (the scripted rover reads its steering angles, ``proprio="joints"``)."""
 
 
-def score(task_id: str, policy: Policy, worlds: int, seed: int, degradation: str | None,
+def score(task_id: str, policy: Policy, degradation: str | None, worlds: int, seed: int,
           overrides: dict[str, Any]) -> float:
     """Mean episode progress of ``policy`` over ``worlds`` worlds x one episode."""
     env = make_vec_env(task_id, num_envs=worlds, device="cpu", seed=seed, degradation=degradation, **overrides)
@@ -85,6 +85,21 @@ def score(task_id: str, policy: Policy, worlds: int, seed: int, degradation: str
     scores = evaluate_progress(policy, env, n_episodes=worlds, max_steps=steps)
     env.close()
     return float(np.mean(scores))
+
+
+def reference_scores(task_id: str, worlds: int, seed: int, names: tuple[str, ...] = POLICIES,
+                     episode_steps: int | None = None) -> dict[str, float]:
+    """Mean episode progress of each policy in ``names`` on the same ``worlds`` seeded worlds;
+    ``episode_steps`` shortens the task's episodes."""
+    spec = TASKS[task_id]
+    overrides = dict(spec.get("overrides", {}))
+    if episode_steps is not None:
+        overrides["episode_steps"] = episode_steps
+    action_dim = get_task_class(task_id).action_dim
+    policies = {"zero": (zero_policy(action_dim), None), "random": (random_policy(action_dim, seed), None),
+                "scripted": (scripted_policy(task_id), None),
+                "degraded": (scripted_policy(task_id), spec["degradation"])}
+    return {name: score(task_id, *policies[name], worlds, seed, overrides) for name in names}
 
 
 def markdown(results: dict[str, dict[str, float]], worlds: int, traversal_seconds: float) -> str:
@@ -108,17 +123,9 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     results: dict[str, dict[str, float]] = {}
     for task_id in args.tasks:
-        spec = TASKS[task_id]
-        overrides = dict(spec.get("overrides", {}))
-        if task_id == "PlanetaryTraversal-v0":
-            overrides["episode_steps"] = round(args.traversal_seconds / 0.04)
         start = time.perf_counter()
-        action_dim = get_task_class(task_id).action_dim
-        policies = {"zero": (zero_policy(action_dim), None), "random": (random_policy(action_dim, args.seed), None),
-                    "scripted": (scripted_policy(task_id), None),
-                    "degraded": (scripted_policy(task_id), spec["degradation"])}
-        results[task_id] = {name: score(task_id, policy, args.worlds, args.seed, degradation, overrides)
-                            for name, (policy, degradation) in policies.items()}
+        episode_steps = round(args.traversal_seconds / 0.04) if task_id == "PlanetaryTraversal-v0" else None
+        results[task_id] = reference_scores(task_id, args.worlds, args.seed, episode_steps=episode_steps)
         print(f"{task_id}: {time.perf_counter() - start:.0f} s", flush=True)
     if args.out is not None:
         args.out.write_text(markdown(results, args.worlds, args.traversal_seconds))

@@ -14,9 +14,11 @@ import sys
 import time
 import zipfile
 
+import numpy as np
 import pytest
 import torch
 
+from examples.curves import read_curve
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.checkpoint import MANIFEST, MODEL, REPLAY, CheckpointEvery, RunFolder
 from sb3_dreamer.dreamer import REPLAY_FORMAT
@@ -140,10 +142,12 @@ def test_checkpoint_callback_saves_every_interval_and_keeps_the_newest(tmp_path)
 
 
 def test_pretrain_killed_and_resumed_continues_from_its_last_checkpoint(tmp_path):
-    """``examples/pretrain.py`` killed with SIGKILL, then run again with ``--resume``."""
+    """``examples/pretrain.py`` killed with SIGKILL, then run again with ``--resume``: the model
+    and its learning curve continue from the last checkpoint."""
     out, run = tmp_path / "model", tmp_path / "run"
     command = [sys.executable, str(ROOT / "examples" / "pretrain.py"), "--preset", "quick", "--steps", "300",
-               "--checkpoint-every", "20", "--checkpoint-replay", "--run-dir", str(run), "--out", str(out)]
+               "--checkpoint-every", "20", "--checkpoint-replay", "--run-dir", str(run), "--out", str(out),
+               "--eval-every", "100", "--eval-worlds", "2"]
     first = subprocess.Popen(command, cwd=tmp_path, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 240.0
     while (latest := RunFolder(run).latest()) is None or latest.num_timesteps < 260:  # updates began at 256
@@ -159,3 +163,7 @@ def test_pretrain_killed_and_resumed_continues_from_its_last_checkpoint(tmp_path
     model = DreamerV3.load(out, env=PointReach())
     assert model.num_timesteps == 300 and model._n_updates > newest.manifest["counters"]["n_updates"]
     assert RunFolder(run).latest().num_timesteps == 300
+    curve = read_curve(run / "curve.csv")
+    assert list(curve["env_steps"]) == [0, 100, 200, 300]  # rows past the checkpoint were dropped and re-made
+    assert np.all(np.diff(curve["wall_s"]) > 0) and np.all(np.isfinite(curve["eval_progress"]))
+    assert (tmp_path / "model_curve.png").stat().st_size > 0
