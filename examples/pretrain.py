@@ -69,13 +69,16 @@ def resume(run: RunFolder, env: VecEnv, context: DistributedContext, settings: d
 def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int, broken: bool = False,
              device: str = "auto", tensorboard_log: str | None = None, progress_bar: bool = False,
              run: RunFolder | None = None, checkpoint_every: int = 0, checkpoint_replay: bool = False,
-             resume_run: bool = False, callbacks: list[BaseCallback] | None = None) -> DreamerV3:
+             resume_run: bool = False, callbacks: list[BaseCallback] | None = None,
+             init: pathlib.Path | None = None) -> DreamerV3:
     """A DreamerV3 trained for ``steps`` env steps on ``task`` (the broken robot when ``broken``:
     the paper's agent retrained from scratch); data-parallel over ``num_envs`` worlds under torchrun.
 
     With ``checkpoint_every`` it checkpoints into ``run`` (rank 0 writes); with ``resume_run`` it
     continues from ``run``'s newest complete checkpoint, if there is one, up to ``steps``.
-    ``callbacks`` (e.g. a :class:`~curves.LearningCurve`) run after the checkpoint callback.
+    ``callbacks`` (e.g. a :class:`~curves.LearningCurve`) run after the checkpoint callback. With
+    ``init`` (a saved model, e.g. a shipped agent) a fresh run starts from that model and its
+    counters instead of a new one, and trains on up to ``steps``.
     """
     context = init_distributed(device)
     if num_envs % context.world_size:
@@ -91,12 +94,15 @@ def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int
         if run is not None and run.latest() is not None:
             raise FileExistsError(f"run folder {run.folder} already holds checkpoints: pass --resume to continue "
                                   "that run, or choose another --run-dir")
-        model = DataParallelDreamerV3(policy_for(env.observation_space), env, seed=seed, device=context.device,
-                                      tensorboard_log=tensorboard_log, **protocol.model)
+        if init is not None:
+            model = DataParallelDreamerV3.load(init, env=env, device=context.device, tensorboard_log=tensorboard_log)
+        else:
+            model = DataParallelDreamerV3(policy_for(env.observation_space), env, seed=seed, device=context.device,
+                                          tensorboard_log=tensorboard_log, **protocol.model)
     callback = list(callbacks or [])
     if checkpoint_every:
         callback.insert(0, CheckpointEvery(run, checkpoint_every, replay=checkpoint_replay, metadata=settings))
-    model.learn(max(steps - model.num_timesteps, 0), callback=callback, reset_num_timesteps=not resumed,
+    model.learn(max(steps - model.num_timesteps, 0), callback=callback, reset_num_timesteps=not resumed and init is None,
                 progress_bar=progress_bar)
     return model
 
@@ -110,7 +116,7 @@ def learning_curve(task: str, args: argparse.Namespace) -> LearningCurve:
     """The evaluation callback of ``--eval-every``: fresh seeded nominal worlds, rows in ``<run-dir>/curve.csv``."""
     eval_env = make_env(task, broken=False, num_envs=args.eval_worlds, seed=EVAL_SEED)
     return LearningCurve(eval_env, args.run_dir / "curve.csv", args.eval_every, seed=EVAL_SEED,
-                         resume=args.resume, verbose=1)
+                         resume=args.resume or args.init is not None, verbose=1)
 
 
 def reference_levels(task: str, worlds: int) -> dict[str, float]:
@@ -140,6 +146,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         help="include the replay in checkpoints (one device only), so a resumed run keeps its data")
     parser.add_argument("--run-dir", type=pathlib.Path, help="checkpoint folder (default: <out>_run beside --out)")
     parser.add_argument("--resume", action="store_true", help="continue from the newest complete checkpoint in --run-dir")
+    parser.add_argument("--init", type=pathlib.Path, help="start from this saved model (.zip) instead of a new one")
     parser.add_argument("--eval-every", type=int, default=0, metavar="N",
                         help="score the deterministic policy every N env steps into <run-dir>/curve.csv; 0: never")
     parser.add_argument("--eval-worlds", type=int, default=16, help="evaluation worlds, one episode each")
@@ -165,7 +172,7 @@ def main(argv: list[str] | None = None) -> None:
     model = pretrain(protocol, task, steps, args.envs or protocol.pretrain_envs, args.seed,
                      device=args.device, tensorboard_log=args.tensorboard_log, progress_bar=args.progress_bar,
                      run=run, checkpoint_every=args.checkpoint_every, checkpoint_replay=args.checkpoint_replay,
-                     resume_run=args.resume, callbacks=[curve] if curve else None)
+                     resume_run=args.resume, callbacks=[curve] if curve else None, init=args.init)
     model.save(args.out)  # rank 0 writes; the other ranks' save is a no-op
     if model.rank == 0:
         print(f"pre-trained on {task} for {steps} steps in {time.perf_counter() - start:.0f} s -> {args.out}")
