@@ -215,7 +215,12 @@ class DreamerV3(BaseAlgorithm):
     def _store_terminals(self, replay: SequenceReplay, ended: np.ndarray, rewards: np.ndarray,
                          infos: list[dict], store_reward: bool, action: torch.Tensor) -> None:
         """Append the last observation of every finished episode as its own ``is_last`` record,
-        with its posterior after ``action``, the last one taken."""
+        with its posterior after ``action``, the last one taken.
+
+        That latent only ever starts a sequence whose next step is an ``is_first``, which resets
+        the state, so its mode is stored: no sample is drawn from the random stream that acting
+        and sampling the replay use.
+        """
         policy = self.policy
         finals = [infos[i]["terminal_observation"] for i in ended]
         if isinstance(finals[0], dict):
@@ -226,7 +231,8 @@ class DreamerV3(BaseAlgorithm):
         rows = torch.as_tensor(ended, device=self.device)
         n = len(ended)
         before = Latent(self._latent.deter[rows], self._latent.stoch[rows])
-        latent = policy.observe(record, before, action[rows], torch.zeros(n, dtype=torch.bool, device=self.device))
+        latent = policy.observe(record, before, action[rows], torch.zeros(n, dtype=torch.bool, device=self.device),
+                                deterministic=True)
         record.update(self._latent_record(latent))
         terminal = np.array([not infos[i].get("TimeLimit.truncated", False) for i in ended])
         record.update(
