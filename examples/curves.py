@@ -2,7 +2,7 @@
 
 :class:`LearningCurve` is an SB3 callback: every ``every`` env steps it scores the deterministic
 policy on a separate evaluation env (one episode per world, the same seeded worlds every time),
-appends a CSV row (env steps, updates, wall time, evaluation and training return and progress)
+adds a CSV row (env steps, updates, wall time, evaluation and training return and progress)
 and logs the same numbers to TensorBoard. :func:`plot_curves` draws a CSV with the task's
 reference levels (zero action, random action, scripted controller).
 """
