@@ -411,7 +411,10 @@ class DreamerV3(BaseAlgorithm):
         if reward_free:
             venv = RewardFreeVecEnv(venv)
         per_world = steps_for(venv, minutes, steps)
-        replay = self._make_replay(venv.num_envs, with_reward=not reward_free)
+        # Room for the whole window (each step, plus one terminal record per episode end), not the
+        # pre-training buffer_size: the paper's 60 minutes are 36 K steps beside a 5 M-step buffer.
+        capacity = min(self.buffer_size, max(2 * per_world, self.batch_length + 1) * venv.num_envs)
+        replay = SequenceReplay(**self._replay_arguments(venv.num_envs, not reward_free, capacity))
         policy = self.policy
         world_params = freeze.apply(policy.world_model)
         behavior_params = [p for p in policy.behavior.parameters() if p.requires_grad]
