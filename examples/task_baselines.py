@@ -12,6 +12,8 @@ physics draws and start states (the degraded run adds the task's failure). Episo
 own (30 s orbital, 15 s screwdriving) except traversal, cut to ``--traversal-seconds`` (60 s by
 default, from 120 s) to keep the run short. The last lines printed are one per task:
 ``<task id> zero <z> random <r> scripted <s> degraded <d>``; ``--out`` gets the same table in Markdown.
+``--returns`` prints full-episode returns of zero, random and scripted action instead (traversal
+episodes uncut): how much the reward itself pays for doing the task.
 """
 
 from __future__ import annotations
@@ -87,6 +89,18 @@ def score(task_id: str, policy: Policy, degradation: str | None, worlds: int, se
     return float(np.mean(scores))
 
 
+def episode_returns(task_id: str, policy: Policy, worlds: int, seed: int, overrides: dict[str, Any]) -> np.ndarray:
+    """The return (sum of the task's rewards) of one full episode of ``policy`` in each world."""
+    env = make_vec_env(task_id, num_envs=worlds, device="cpu", seed=seed, **overrides)
+    obs, state, returns = env.reset(), None, np.zeros(worlds)
+    for _ in range(env.task.config.episode_steps):
+        actions, state = policy.predict(obs, state)
+        obs, rewards, _, _ = env.step(actions)
+        returns += rewards
+    env.close()
+    return returns
+
+
 def reference_scores(task_id: str, worlds: int, seed: int, names: tuple[str, ...] = POLICIES,
                      episode_steps: int | None = None) -> dict[str, float]:
     """Mean episode progress of each policy in ``names`` on the same ``worlds`` seeded worlds;
@@ -100,6 +114,17 @@ def reference_scores(task_id: str, worlds: int, seed: int, names: tuple[str, ...
                 "scripted": (scripted_policy(task_id), None),
                 "degraded": (scripted_policy(task_id), spec["degradation"])}
     return {name: score(task_id, *policies[name], worlds, seed, overrides) for name in names}
+
+
+def reference_returns(task_id: str, worlds: int, seed: int) -> dict[str, np.ndarray]:
+    """Full-episode returns of the zero, random and scripted policies on the same seeded worlds:
+    what the reward, rather than progress, makes of each."""
+    spec = TASKS[task_id]
+    action_dim = get_task_class(task_id).action_dim
+    policies = {"zero": zero_policy(action_dim), "random": random_policy(action_dim, seed),
+                "scripted": scripted_policy(task_id)}
+    return {name: episode_returns(task_id, policy, worlds, seed, dict(spec.get("overrides", {})))
+            for name, policy in policies.items()}
 
 
 def markdown(results: dict[str, dict[str, float]], worlds: int, traversal_seconds: float) -> str:
@@ -119,8 +144,15 @@ def main() -> None:
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
     parser.add_argument("--out", type=Path, default=None, help="write the table as Markdown here")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--returns", action="store_true",
+                        help="print full-episode returns of zero, random and scripted action instead")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    if args.returns:
+        for task_id in args.tasks:
+            for name, returns in reference_returns(task_id, args.worlds, args.seed).items():
+                print(f"{task_id} {name:<8} return {returns.mean():10.3f} +- {returns.std():.3f}", flush=True)
+        return
     results: dict[str, dict[str, float]] = {}
     for task_id in args.tasks:
         start = time.perf_counter()

@@ -12,7 +12,7 @@ from typing import ClassVar
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
 
 class PointReach(gym.Env):
@@ -74,9 +74,35 @@ DEGRADATIONS = {
 }
 
 
+#: Task name -> the factor the agents' rewards are multiplied by. Screwdriving-v0 divides its
+#: reward by SRB's normaliser times the 750-step episode, so a good step earns about 1e-3: below
+#: what the reward head's two-hot bins (nearest to zero: +-0.17) resolve. Multiplying by the
+#: episode length gives per-step rewards of order one, as the other tasks have.
+REWARD_SCALES = {"Screwdriving-v0": 750.0}
+
+
+class ScaledReward(VecEnvWrapper):
+    """Multiplies the rewards the agent sees by ``scale``; ``info["episode"]`` keeps the task's
+    own return, as SB3's ``Monitor`` under ``VecNormalize`` does."""
+
+    def __init__(self, venv: VecEnv, scale: float) -> None:
+        super().__init__(venv)
+        if not np.isfinite(scale) or scale <= 0:
+            raise ValueError(f"reward scale must be positive and finite, got {scale}")
+        self.scale = scale
+
+    def reset(self):
+        return self.venv.reset()
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        return obs, rewards * self.scale, dones, infos
+
+
 def make_env(task: str, broken: bool, num_envs: int = 1, seed: int | None = None,
              randomize: bool = True, device: str | None = None) -> VecEnv:
-    """``num_envs`` worlds of ``task``, with its failure mode when ``broken``.
+    """``num_envs`` worlds of ``task``, with its failure mode when ``broken``, rewards scaled by
+    ``REWARD_SCALES``.
 
     Tasks are randomised (pre-training) unless ``randomize`` is False; the paper adapts on
     one nominal-physics world, so examples pass ``randomize=False`` with ``broken=True``.
@@ -90,5 +116,6 @@ def make_env(task: str, broken: bool, num_envs: int = 1, seed: int | None = None
         return env
     from newton_tasks import make_vec_env
 
-    return make_vec_env(task, num_envs=num_envs, device=device, seed=seed, randomize=randomize,
-                        degradation=DEGRADATIONS[task] if broken else None)
+    env = make_vec_env(task, num_envs=num_envs, device=device, seed=seed, randomize=randomize,
+                       degradation=DEGRADATIONS[task] if broken else None)
+    return ScaledReward(env, REWARD_SCALES[task]) if task in REWARD_SCALES else env
