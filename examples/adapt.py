@@ -2,6 +2,7 @@
 
     python examples/adapt.py --preset quick                         # shipped PointReach checkpoint
     python examples/adapt.py --preset quick --mode privileged
+    python examples/adapt.py --preset cpu --task OrbitalNavigation-v0   # shipped orbital agent
     python examples/adapt.py --preset paper --task OrbitalNavigation-v0 --checkpoint orbital.zip
 
 Prints the progress of the pre-trained policy on the broken robot (zero-shot) and after adapting.
@@ -20,18 +21,30 @@ from tasks import DEGRADATIONS, make_env
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.evaluation import ProgressCallback, evaluate_progress
 
-SHIPPED = pathlib.Path(__file__).resolve().parent / "checkpoints" / "PointReach.zip"
+#: The shipped pre-trained agents, ``<task>.zip`` (see its README).
+CHECKPOINTS = pathlib.Path(__file__).resolve().parent / "checkpoints"
 MODES = ("reward-free", "privileged")
+
+
+def adaptation_env(task: str, seed: int, device: str = "auto") -> VecEnv:
+    """The world an agent adapts on, as in the paper: one broken robot with nominal physics."""
+    return make_env(task, broken=True, num_envs=1, seed=seed, randomize=False,
+                    device=None if device == "auto" else device)
 
 
 def load_for_adaptation(checkpoint: pathlib.Path, task: str, seed: int,
                         device: str = "auto") -> tuple[DreamerV3, VecEnv]:
-    """The pre-trained agent and one broken world with nominal physics, both seeded with ``seed``."""
-    env = make_env(task, broken=True, num_envs=1, seed=seed, randomize=False,
-                   device=None if device == "auto" else device)
+    """The pre-trained agent and its :func:`adaptation_env`, both seeded with ``seed``."""
+    env = adaptation_env(task, seed, device)
     model = DreamerV3.load(checkpoint, env=env, device=device)
     model.set_random_seed(seed)
     return model, env
+
+
+def evaluation_env(task: str, broken: bool, seed: int, device: str = "auto") -> VecEnv:
+    """The fresh evaluation world of ``seed`` (nominal physics): the same episodes for every agent."""
+    return make_env(task, broken=broken, num_envs=1, seed=seed + 1000, randomize=False,
+                    device=None if device == "auto" else device)
 
 
 def adapt(model: DreamerV3, env, protocol: Protocol, mode: str, minutes: float | None = None,
@@ -55,8 +68,8 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--preset", choices=sorted(PROTOCOLS), default="quick")
     parser.add_argument("--task", choices=sorted(DEGRADATIONS), help="default: the preset's first task")
-    parser.add_argument("--checkpoint", type=pathlib.Path, default=SHIPPED,
-                        help="pre-trained agent (default: the shipped PointReach one)")
+    parser.add_argument("--checkpoint", type=pathlib.Path,
+                        help="pre-trained agent (default: the shipped one, examples/checkpoints/<task>.zip)")
     parser.add_argument("--mode", choices=MODES, default="reward-free")
     parser.add_argument("--minutes", type=float, help="interaction time (default: the preset's)")
     parser.add_argument("--freeze", help="FreezePolicy preset (default: the preset's for reward-free, all for privileged)")
@@ -69,7 +82,7 @@ def main(argv: list[str] | None = None) -> None:
 
     protocol = select_protocol(args.preset)
     task = args.task or protocol.tasks[0]
-    model, env = load_for_adaptation(args.checkpoint, task, args.seed, args.device)
+    model, env = load_for_adaptation(args.checkpoint or CHECKPOINTS / f"{task}.zip", task, args.seed, args.device)
     before = evaluate_progress(model, env, args.episodes)
     start = time.perf_counter()
     progress = adapt(model, env, protocol, args.mode, args.minutes, args.progress_bar, args.freeze)

@@ -63,8 +63,11 @@ QUICK = Protocol(
 #:     thrust commands rarely saturate (the setting PPO needed too, ``examples/ppo_baseline.py``);
 #:     with the recipe's bound the craft tumbles away and the replay holds little tracking.
 #:   - compiled loops (``compile=True``), about 20% faster on the CPU after a minute of compiling.
-#: The adaptation half (window, ratio, world-model rate) is provisional until the paper's
-#: comparison is run on these agents.
+#: Adaptation, on one broken world: 10 minutes of interaction instead of 60, at ratio 128 instead
+#: of 2048 (with batch 8 x 32 that is one update per two env steps, 3 K updates, 3-5 minutes on
+#: one core, where the paper's 60 min at 2048 make two per step); the world model at 3e-5, a tenth
+#: of the pre-training rate as in the paper (4e-6 against 4e-5), the actor-critic at its own; noise
+#: 0.02 as in the paper. A shorter window cannot show the paper's late decay (after 30-40 min).
 CPU = Protocol(
     tasks=("OrbitalNavigation-v0", "PlanetaryTraversal-v0", "Screwdriving-v0"),
     model=dict(size="size1m", batch_size=8, batch_length=32, train_ratio=16.0, learning_rate=3e-4,
@@ -72,8 +75,8 @@ CPU = Protocol(
     pretrain_envs=32,
     pretrain_steps=1_000_000,
     minutes=10.0,
-    train_ratio=256.0,
-    world_model_lr=1e-4,
+    train_ratio=128.0,
+    world_model_lr=3e-5,
     seeds=(0, 1, 2),
 )
 

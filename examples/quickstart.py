@@ -1,12 +1,15 @@
 """Quickstart: break a pre-trained robot, then let it adapt without any reward.
 
-    python examples/quickstart.py                     # shipped PointReach checkpoint, CPU, minutes
-    python examples/quickstart.py --from-scratch      # pre-train first (about 5 more minutes)
+    python examples/quickstart.py                        # shipped OrbitalNavigation-v0 agent, CPU, minutes
+    python examples/quickstart.py --task PointReach      # the toy, with its shipped agent
+    python examples/quickstart.py --task PointReach --from-scratch   # pre-train the toy first (~5 min)
 
-Scores the pre-trained agent on the nominal and on the broken robot (its motor reversed), adapts it
-reward-free (only the sequence model and dynamics prior learn, from the KL of new transitions; the
-actor-critic retrains in imagination on the frozen reward head), scores it again, prints a table
-and saves a plot of progress against interaction time.
+Scores the pre-trained agent on the nominal and on the broken robot (for orbital navigation the
+thrusters 0-2 fail; for the toy its motor is reversed), adapts it reward-free (only the sequence
+model and dynamics prior learn, from the KL of new transitions; the actor-critic retrains in
+imagination on the frozen reward head), scores it again, prints a table and saves a plot of
+progress against interaction time. The window is short (``QUICK_MINUTES``) so that the whole
+run takes a few minutes on a 2-core CPU; ``examples/reproduce_paper.py`` runs the full protocol.
 """
 
 from __future__ import annotations
@@ -20,12 +23,15 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from adapt import SHIPPED, adapt, load_for_adaptation
+from adapt import CHECKPOINTS, adapt, evaluation_env, load_for_adaptation
 from pretrain import pretrain
 from protocol import PROTOCOLS, select_protocol
-from tasks import DEGRADATIONS, make_env
+from tasks import DEGRADATIONS
 
 from sb3_dreamer.evaluation import evaluate_progress
+
+#: The quickstart's interaction window per protocol, in minutes: short enough for a few minutes of CPU.
+QUICK_MINUTES = {"quick": 1.0, "cpu": 3.0, "paper": 60.0}
 
 
 def plot(path: pathlib.Path, task: str, episodes, references: dict[str, np.ndarray], minutes: float) -> None:
@@ -49,35 +55,36 @@ def plot(path: pathlib.Path, task: str, episodes, references: dict[str, np.ndarr
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--preset", choices=sorted(PROTOCOLS), default="quick")
-    parser.add_argument("--task", choices=sorted(DEGRADATIONS), help="default: the preset's first task")
-    parser.add_argument("--checkpoint", type=pathlib.Path, default=SHIPPED,
-                        help="pre-trained agent (default: the shipped PointReach one)")
+    parser.add_argument("--task", choices=sorted(DEGRADATIONS), default="OrbitalNavigation-v0")
+    parser.add_argument("--preset", choices=sorted(PROTOCOLS),
+                        help="default: quick for PointReach, cpu for the Newton tasks")
+    parser.add_argument("--checkpoint", type=pathlib.Path,
+                        help="pre-trained agent (default: the shipped one, examples/checkpoints/<task>.zip)")
     parser.add_argument("--from-scratch", action="store_true", help="pre-train instead of loading a checkpoint")
-    parser.add_argument("--minutes", type=float, help="interaction time after the failure (default: the preset's)")
+    parser.add_argument("--minutes", type=float, help="interaction time after the failure (default: QUICK_MINUTES)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--episodes", type=int, default=30, help="evaluation episodes per score")
+    parser.add_argument("--episodes", type=int, default=10, help="evaluation episodes per score")
     parser.add_argument("--device", default="auto", help="torch device of the agent: auto, cpu, cuda")
     parser.add_argument("--plot", type=pathlib.Path, default=pathlib.Path("quickstart.png"))
     args = parser.parse_args(argv)
 
-    protocol = select_protocol(args.preset)
-    task = args.task or protocol.tasks[0]
-    minutes = args.minutes or protocol.minutes
+    task = args.task
+    preset = args.preset or ("quick" if task == "PointReach" else "cpu")
+    protocol = select_protocol(preset)
+    minutes = args.minutes or QUICK_MINUTES[preset]
     start = time.perf_counter()
-    checkpoint = args.checkpoint
+    checkpoint = args.checkpoint or CHECKPOINTS / f"{task}.zip"
     if args.from_scratch:
         checkpoint = pathlib.Path("quickstart_pretrained.zip")
         print(f"pre-training on the nominal {task} for {protocol.pretrain_steps} steps ...")
         pretrain(protocol, task, protocol.pretrain_steps, protocol.pretrain_envs, args.seed,
                  device=args.device).save(checkpoint)
+    elif not checkpoint.exists():
+        parser.error(f"no pre-trained agent at {checkpoint}: pass --checkpoint, or --from-scratch to make one")
     model, broken = load_for_adaptation(checkpoint, task, args.seed, args.device)
 
     def evaluate(broken_robot: bool) -> np.ndarray:
-        """Progress on a fresh evaluation world, so every score sees the same episodes."""
-        env = make_env(task, broken=broken_robot, num_envs=1, seed=args.seed + 1000, randomize=False,
-                       device=None if args.device == "auto" else args.device)
-        return evaluate_progress(model, env, args.episodes)
+        return evaluate_progress(model, evaluation_env(task, broken_robot, args.seed, args.device), args.episodes)
 
     scores = {"pre-trained, nominal robot": evaluate(False), "zero-shot, broken robot": evaluate(True)}
     print(f"adapting reward-free for {minutes:g} minutes of interaction ...")

@@ -1,36 +1,62 @@
-"""Reproduce the paper's comparison: four agents x tasks x seeds, progress against interaction time.
+"""Reproduce the paper's comparison: agents x tasks x seeds, progress against interaction time.
 
-    python examples/reproduce_paper.py --preset quick                 # PointReach on a CPU
-    python examples/reproduce_paper.py --preset paper --device cuda   # the three Newton tasks
+    python examples/reproduce_paper.py --preset quick                                  # PointReach, CPU
+    python examples/reproduce_paper.py --preset cpu --tasks OrbitalNavigation-v0        # shipped agent, CPU
+    python examples/reproduce_paper.py --preset paper --device cuda                     # the three Newton tasks
 
-Agents, as in the paper's Figure 3: zero-shot (the pre-trained policy, unchanged, on the broken
-robot), retrained from scratch on the broken robot with the pre-training budget (a reference line),
-privileged adaptation (rewards, whole world model) and reward-free adaptation (the method). Every
-adaptation starts from the same pre-trained agent. Writes ``progress.csv`` (task, agent, seed,
-minutes, progress) and ``progress.png`` (mean and standard deviation over seeds).
+Agents, as in the paper's Figure 3, all on one broken world with nominal physics:
+
+- ``zero-shot``: the pre-trained policy, unchanged;
+- ``privileged``: ``adapt`` with rewards and the whole world model trainable;
+- ``reward-free``: ``reward_free_adapt`` with the paper's ``"dynamics"`` freeze (the method);
+- ``reward-free-anchored``: the same with our ``"anchored"`` freeze (KL plus reconstruction);
+- ``from-scratch``: a new agent trained with rewards on the broken robot, with the same
+  interaction budget and training ratio as the adapting agents.
+
+Every adapting agent starts from the same pre-trained one. Curves are the progress of the episodes
+played while adapting (exploration noise on); the end-of-window score is the deterministic policy
+on fresh episodes of the broken robot, beside the pre-trained agent's on the nominal robot. Each
+finished (task, agent, seed) is kept in ``<out>/parts/`` so an interrupted run continues where it
+stopped. Writes ``progress.csv`` (task, agent, seed, minutes, progress), ``summary.csv`` (end-of-
+window scores per seed) and ``progress_<task>.png`` (mean and standard deviation over seeds), and
+prints per task the end-of-window table and the reward-free recovery: its gain over zero-shot as
+a fraction of the privileged agent's.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import json
 import pathlib
 import time
+from collections.abc import Callable
+from functools import partial
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from adapt import SHIPPED, adapt, load_for_adaptation
-from pretrain import pretrain
+from adapt import CHECKPOINTS, adapt, adaptation_env, evaluation_env, load_for_adaptation
+from pretrain import policy_for, pretrain
 from protocol import PROTOCOLS, Protocol, select_protocol
 from tasks import DEGRADATIONS
 
-from sb3_dreamer.evaluation import EpisodeScore, evaluate_progress, track_progress
+from sb3_dreamer import DreamerV3
+from sb3_dreamer.adaptation import steps_for
+from sb3_dreamer.evaluation import EpisodeScore, ProgressCallback, evaluate_progress, track_progress
+from sb3_dreamer.files import atomic_write
 
-AGENTS = ("zero-shot", "from scratch", "privileged", "reward-free")
-COLORS = {"zero-shot": "tab:red", "from scratch": "tab:gray", "privileged": "tab:blue", "reward-free": "tab:green"}
+#: Agent -> (adaptation mode, freeze preset); zero-shot and from-scratch do not adapt.
+ADAPTING = {"privileged": ("privileged", "all"), "reward-free": ("reward-free", "dynamics"),
+            "reward-free-anchored": ("reward-free", "anchored")}
+AGENTS = ("zero-shot", "privileged", "reward-free", "reward-free-anchored", "from-scratch")
+LABELS = {"zero-shot": "zero-shot", "privileged": "privileged (rewards, all trainable)",
+          "reward-free": 'reward-free, "dynamics" (paper)', "reward-free-anchored": 'reward-free, "anchored" (ours)',
+          "from-scratch": "from scratch, same budget", "nominal": "pre-trained, nominal robot"}
+COLORS = {"zero-shot": "tab:red", "privileged": "tab:blue", "reward-free": "tab:green",
+          "reward-free-anchored": "tab:olive", "from-scratch": "tab:gray", "nominal": "black"}
 
 
 def curve(episodes: list[EpisodeScore], minutes: float, points: int) -> tuple[np.ndarray, np.ndarray]:
@@ -43,50 +69,123 @@ def curve(episodes: list[EpisodeScore], minutes: float, points: int) -> tuple[np
     return edges[1:], means
 
 
-def run_seed(protocol: Protocol, task: str, checkpoint: pathlib.Path, seed: int, agents: list[str],
-             device: str, scratch_steps: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Each requested agent's progress curve for one seed."""
-    curves = {}
-    for agent in agents:
-        start = time.perf_counter()
-        if agent == "from scratch":
-            model = pretrain(protocol, task, scratch_steps, protocol.pretrain_envs, seed, broken=True, device=device)
-            _, env = load_for_adaptation(checkpoint, task, seed, device)
-            final = evaluate_progress(model, env, 20).mean()
-            times = np.linspace(0.0, protocol.minutes, protocol.curve_points + 1)[1:]
-            curves[agent] = (times, np.full_like(times, final))
+def from_scratch(protocol: Protocol, env, seed: int, minutes: float, device: str) -> tuple[DreamerV3, ProgressCallback]:
+    """A new agent of the protocol's model trained with rewards on ``env`` for ``minutes`` of
+    interaction at the adaptation's training ratio: what the adapting agents' budget buys without
+    pre-training."""
+    settings = {**protocol.model, "train_ratio": protocol.train_ratio}
+    model = DreamerV3(policy_for(env.observation_space), env, seed=seed, device=device, **settings)
+    progress = ProgressCallback()
+    model.learn(steps_for(env, minutes, None), callback=progress)
+    return model, progress
+
+
+def run_agent(protocol: Protocol, task: str, checkpoint: pathlib.Path, seed: int, agent: str,
+              device: str, episodes: int) -> dict:
+    """One agent's curve over the window and its end-of-window scores, for one seed."""
+    minutes = protocol.minutes
+    if agent == "from-scratch":
+        model, progress = from_scratch(protocol, adaptation_env(task, seed, device), seed, minutes, device)
+        played = progress.tracker.episodes
+    else:
+        model, env = load_for_adaptation(checkpoint, task, seed, device)
+        if agent == "zero-shot":
+            played = track_progress(model, env, minutes).episodes
         else:
-            model, env = load_for_adaptation(checkpoint, task, seed, device)
-            if agent == "zero-shot":
-                episodes = track_progress(model, env, protocol.minutes).episodes
-            else:
-                episodes = adapt(model, env, protocol, agent).tracker.episodes
-            curves[agent] = curve(episodes, protocol.minutes, protocol.curve_points)
-        elapsed = time.perf_counter() - start
-        print(f"  {task} seed {seed} {agent:<13} final {curves[agent][1][-1]:.3f}  ({elapsed:.0f} s)", flush=True)
-    return curves
+            mode, freeze = ADAPTING[agent]
+            played = adapt(model, env, protocol, mode, freeze=freeze).tracker.episodes
+    times, means = curve(played, minutes, protocol.curve_points)
+    final = evaluate_progress(model, evaluation_env(task, True, seed, device), episodes)
+    return {"minutes": times.tolist(), "progress": means.tolist(), "final": final.tolist()}
 
 
-def plot(rows: list[dict], tasks: list[str], agents: list[str], path: pathlib.Path) -> None:
-    """One panel per task: each agent's mean over seeds with its standard deviation shaded."""
-    fig, axes = plt.subplots(1, len(tasks), figsize=(4.5 * len(tasks), 3.4), dpi=120, squeeze=False)
-    for ax, task in zip(axes[0], tasks):
-        for agent in agents:
-            mine = [r for r in rows if r["task"] == task and r["agent"] == agent]
-            times = np.array(sorted({r["minutes"] for r in mine}))
-            values = np.array([[r["progress"] for r in mine if r["minutes"] == t] for t in times])
-            mean, std = np.nanmean(values, axis=1), np.nanstd(values, axis=1)
-            style = "--" if agent == "from scratch" else "-"
-            ax.plot(times, mean, style, color=COLORS[agent], label=agent, lw=2)
-            ax.fill_between(times, mean - std, mean + std, color=COLORS[agent], alpha=0.2, lw=0)
-        seeds = len({r["seed"] for r in rows if r["task"] == task})
-        ax.set(title=f"{task} ({DEGRADATIONS[task]}), {seeds} seeds", xlabel="interaction time [min]",
-               ylabel="task progress", ylim=(0, 1))
-        ax.grid(alpha=0.3)
-    axes[0][-1].legend(fontsize=7, loc="lower right")
+def nominal_scores(checkpoint: pathlib.Path, task: str, seed: int, device: str, episodes: int) -> dict:
+    """The pre-trained agent on the nominal robot: the level adaptation tries to get back to."""
+    env = evaluation_env(task, False, seed, device)
+    model = DreamerV3.load(checkpoint, env=env, device=device)
+    model.set_random_seed(seed)
+    return {"minutes": [], "progress": [], "final": evaluate_progress(model, env, episodes).tolist()}
+
+
+def cached(path: pathlib.Path, make: Callable[[], dict]) -> dict:
+    """The result stored at ``path``, or ``make()``'s with its wall time, stored there atomically first."""
+    if path.exists():
+        return json.loads(path.read_text())
+    start = time.perf_counter()
+    result = make()
+    result["wall_s"] = round(time.perf_counter() - start, 1)
+    with atomic_write(path) as f:
+        f.write(json.dumps(result).encode())
+    return result
+
+
+def recovery(final: dict[str, np.ndarray], method: str) -> np.ndarray:
+    """Per seed, the gain of ``method`` over zero-shot as a fraction of the privileged agent's gain."""
+    gain = final["privileged"] - final["zero-shot"]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return (final[method] - final["zero-shot"]) / gain
+
+
+def summarize(task: str, results: dict[str, dict[int, dict]]) -> list[str]:
+    """Markdown lines: each agent's end-of-window progress (mean +- std over seeds) and the recovery."""
+    final = {agent: np.array([np.mean(r["final"]) for _, r in sorted(by_seed.items())])
+             for agent, by_seed in results.items()}
+    seeds = len(next(iter(results.values())))
+    lines = [f"{task} ({DEGRADATIONS[task]}), {seeds} seed(s), end of the window:", "",
+             "| agent | progress | per seed |", "|---|---:|---|"]
+    for agent, values in final.items():
+        per_seed = " / ".join(f"{v:.3f}" for v in values)
+        lines.append(f"| {LABELS[agent]} | {values.mean():.3f} +- {values.std():.3f} | {per_seed} |")
+    if {"zero-shot", "privileged"} <= final.keys():
+        for method in ("reward-free", "reward-free-anchored"):
+            if method in final:
+                r = recovery(final, method)
+                lines.append(f"\nrecovery of {LABELS[method]}: {np.nanmean(r):.2f} +- {np.nanstd(r):.2f} of the "
+                             f"privileged gain (per seed {' / '.join(f'{v:.2f}' for v in r)})")
+    return lines
+
+
+def plot(task: str, results: dict[str, dict[int, dict]], minutes: float, path: pathlib.Path) -> None:
+    """Progress against interaction time: each agent's mean over seeds with its standard deviation
+    shaded, and the pre-trained agent's nominal level as a dashed line."""
+    fig, ax = plt.subplots(figsize=(6.5, 4.0), dpi=120)
+    for agent, by_seed in results.items():
+        if agent == "nominal":
+            level = np.mean([np.mean(r["final"]) for r in by_seed.values()])
+            ax.axhline(level, color=COLORS[agent], ls="--", lw=1, label=f"{LABELS[agent]} ({level:.2f})")
+            continue
+        times = np.array(next(iter(by_seed.values()))["minutes"])
+        values = np.array([r["progress"] for r in by_seed.values()], dtype=float)
+        mean, std = np.nanmean(values, axis=0), np.nanstd(values, axis=0)
+        style = ":" if agent == "from-scratch" else "-"
+        ax.plot(times, mean, style, color=COLORS[agent], label=LABELS[agent], lw=2)
+        ax.fill_between(times, mean - std, mean + std, color=COLORS[agent], alpha=0.15, lw=0)
+    seeds = len(next(iter(results.values())))
+    ax.set(title=f"{task} ({DEGRADATIONS[task]}), {seeds} seed(s)", xlabel="interaction time after the failure [min]",
+           ylabel="episode progress while adapting", xlim=(0, minutes), ylim=(0, 1))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def write_csvs(out: pathlib.Path, results: dict[str, dict[str, dict[int, dict]]]) -> None:
+    """``progress.csv``: the curves, one row per point; ``summary.csv``: the end-of-window scores."""
+    curves, finals = [], []
+    for task, by_agent in results.items():
+        for agent, by_seed in by_agent.items():
+            for seed, r in sorted(by_seed.items()):
+                curves += [{"task": task, "agent": agent, "seed": seed, "minutes": round(t, 4), "progress": p}
+                           for t, p in zip(r["minutes"], r["progress"])]
+                finals.append({"task": task, "agent": agent, "seed": seed, "episodes": len(r["final"]),
+                               "progress": round(float(np.mean(r["final"])), 4),
+                               "std": round(float(np.std(r["final"])), 4), "wall_s": r["wall_s"]})
+    for name, rows in (("progress.csv", curves), ("summary.csv", finals)):
+        with open(out / name, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -97,19 +196,20 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seeds", nargs="+", type=int, help="default: the preset's (three)")
     parser.add_argument("--checkpoints", type=pathlib.Path,
                         help="folder of <task>.zip pre-trained agents; missing ones are pre-trained and saved "
-                             "there (default: the shipped folder for quick, ./checkpoints for paper)")
-    parser.add_argument("--scratch-steps", type=int, help="budget of the from-scratch agent (default: pre-training's)")
+                             "there (default: the shipped folder for quick and cpu, ./checkpoints for paper)")
+    parser.add_argument("--episodes", type=int, default=10, help="deterministic episodes of each end-of-window score")
     parser.add_argument("--device", default="auto", help="torch device of the agents: auto, cpu, cuda")
     parser.add_argument("--out", type=pathlib.Path, help="output folder (default: reproduce_<preset>)")
     args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error(f"--episodes {args.episodes} must be >= 1")
 
     protocol = select_protocol(args.preset)
     tasks = args.tasks or list(protocol.tasks)
     seeds = args.seeds or list(protocol.seeds)
-    folder = args.checkpoints or (SHIPPED.parent if args.preset == "quick" else pathlib.Path("checkpoints"))
+    folder = args.checkpoints or (CHECKPOINTS if args.preset in ("quick", "cpu") else pathlib.Path("checkpoints"))
     out = args.out or pathlib.Path(f"reproduce_{args.preset}")
-    out.mkdir(parents=True, exist_ok=True)
-    rows = []
+    results: dict[str, dict[str, dict[int, dict]]] = {}
     for task in tasks:
         checkpoint = folder / f"{task}.zip"
         if not checkpoint.exists():
@@ -117,18 +217,21 @@ def main(argv: list[str] | None = None) -> None:
             folder.mkdir(parents=True, exist_ok=True)
             pretrain(protocol, task, protocol.pretrain_steps, protocol.pretrain_envs, 0,
                      device=args.device).save(checkpoint)
+        by_agent = results.setdefault(task, {})
         for seed in seeds:
-            curves = run_seed(protocol, task, checkpoint, seed, args.agents, args.device,
-                              args.scratch_steps or protocol.pretrain_steps)
-            for agent, (times, progress) in curves.items():
-                rows += [{"task": task, "agent": agent, "seed": seed, "minutes": round(float(t), 4),
-                          "progress": float(p)} for t, p in zip(times, progress)]
-    with open(out / "progress.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=["task", "agent", "seed", "minutes", "progress"])
-        writer.writeheader()
-        writer.writerows(rows)
-    plot(rows, tasks, args.agents, out / "progress.png")
-    print(f"wrote {out / 'progress.csv'} and {out / 'progress.png'}")
+            for agent in ["nominal", *args.agents]:
+                part = out / "parts" / f"{task}_{agent}_seed{seed}.json"
+                make = (partial(nominal_scores, checkpoint, task, seed, args.device, args.episodes)
+                        if agent == "nominal" else
+                        partial(run_agent, protocol, task, checkpoint, seed, agent, args.device, args.episodes))
+                result = cached(part, make)
+                by_agent.setdefault(agent, {})[seed] = result
+                print(f"  {task} seed {seed} {agent:<21} end of window {np.mean(result['final']):.3f}"
+                      f"  ({result['wall_s']:.0f} s)", flush=True)
+        plot(task, by_agent, protocol.minutes, out / f"progress_{task}.png")
+        print("\n".join(summarize(task, by_agent)) + "\n", flush=True)
+    write_csvs(out, results)
+    print(f"wrote {out / 'progress.csv'}, {out / 'summary.csv'} and the progress_<task>.png plots")
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper
 
 from examples.tasks import PointReach as TimedPointReach
-from examples.tasks import make_env
+from examples.tasks import ScaledReward, make_env
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.adaptation import FreezePolicy
 from sb3_dreamer.evaluation import (
@@ -144,6 +144,14 @@ def test_poisoned_rewards_adapt_without_error_or_nan(pretrained_path, raising):
         _load(pretrained_path, env).adapt(env, **ADAPT)
 
 
+def test_adaptation_replay_holds_the_window_not_the_pretraining_buffer(pretrained_path):
+    model = _load(pretrained_path, PointReach(), buffer_size=100_000)
+    model.reward_free_adapt(DummyVecEnv([PointReach, PointReach]), **ADAPT)
+    replay = model.adaptation_replay
+    assert replay.n_envs == 2 and replay.stream_length == 2 * ADAPT["steps"]  # steps + terminal records
+    assert len(replay) >= 2 * ADAPT["steps"]
+
+
 def test_minutes_become_steps_through_control_dt(pretrained_path):
     model = _load(pretrained_path, TimedPointReach())
     progress = ProgressCallback()
@@ -201,3 +209,39 @@ def test_shipped_checkpoint_reaches_and_fails_when_broken():
         env = make_env("PointReach", broken=broken, seed=1000, randomize=False)
         scores[broken] = evaluate_progress(DreamerV3.load(CHECKPOINT, env=env), env, 30).mean()
     assert scores[False] > 0.7 and scores[True] < 0.3, scores
+
+
+def test_scaled_reward_multiplies_what_the_agent_sees_and_keeps_the_task_return():
+    base = DummyVecEnv([TimedPointReach, TimedPointReach])
+    scaled = ScaledReward(DummyVecEnv([TimedPointReach, TimedPointReach]), 750.0)
+    base.seed(3), scaled.seed(3)
+    base.reset(), scaled.reset()
+    actions = np.zeros((2, 1), np.float32)
+    for _ in range(3):
+        _, reward, _, _ = base.step(actions)
+        _, scaled_reward, _, _ = scaled.step(actions)
+        np.testing.assert_allclose(scaled_reward, 750.0 * reward, rtol=1e-6)
+    assert scaled.get_attr("control_dt")[0] == TimedPointReach.control_dt
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="reward scale"):
+            ScaledReward(base, bad)
+
+
+def test_reproduce_paper_keeps_finished_parts_and_scores_recovery(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(EXAMPLES))
+    reproduce = importlib.import_module("reproduce_paper")
+    calls = []
+
+    def make() -> dict:
+        calls.append(1)
+        return {"minutes": [1.0], "progress": [0.5], "final": [0.5, 0.7]}
+
+    part = tmp_path / "parts" / "Task_agent_seed0.json"
+    first = reproduce.cached(part, make)
+    assert reproduce.cached(part, make) == first and len(calls) == 1, "a finished part must not run again"
+
+    final = {"zero-shot": np.array([0.2, 0.4]), "privileged": np.array([0.6, 0.8]), "reward-free": np.array([0.4, 0.4])}
+    np.testing.assert_allclose(reproduce.recovery(final, "reward-free"), [0.5, 0.0])
+    results = {agent: {s: {"final": [v]} for s, v in enumerate(values)} for agent, values in final.items()}
+    lines = "\n".join(reproduce.summarize("OrbitalNavigation-v0", results))
+    assert "0.25 +- 0.25 of the privileged gain" in lines and "| zero-shot | 0.300 +- 0.100 |" in lines

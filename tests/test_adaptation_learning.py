@@ -17,7 +17,7 @@ from sb3_dreamer.evaluation import evaluate_progress
 
 # The example scripts import their siblings by plain name, as they do when run.
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "examples"))
-from adapt import SHIPPED, adapt  # noqa: E402
+from adapt import CHECKPOINTS, adapt  # noqa: E402
 from protocol import QUICK  # noqa: E402
 from tasks import make_env  # noqa: E402
 
@@ -37,7 +37,7 @@ def _score(model: DreamerV3) -> float:
 def _adapted(seed: int, mode: str) -> float:
     torch.set_num_threads(1)  # the debug model is launch-bound; one core per adaptation
     env = _broken(seed)
-    model = DreamerV3.load(SHIPPED, env=env, device="cpu")
+    model = DreamerV3.load(CHECKPOINTS / "PointReach.zip", env=env, device="cpu")
     model.set_random_seed(seed)
     adapt(model, env, QUICK, mode)
     return _score(model)
@@ -48,7 +48,7 @@ def test_reward_free_adaptation_beats_zero_shot_and_privileged_does_at_least_as_
     # 0.55 / 0.61 / 0.33 and privileged 0.68 / 0.71 / 0.70 for seeds 0 / 1 / 2. An adaptation
     # that fails outright settles at 0.24 (it learns to push one way and sits at the wall), so
     # the mean clears zero-shot + 0.15 even if one seed of three fails like that.
-    zero_shot = _score(DreamerV3.load(SHIPPED, env=_broken(0), device="cpu"))
+    zero_shot = _score(DreamerV3.load(CHECKPOINTS / "PointReach.zip", env=_broken(0), device="cpu"))
     runs = [(seed, mode) for mode in ("reward-free", "privileged") for seed in SEEDS]
     # Independent runs, one per core: a run's result does not depend on where it runs.
     with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:

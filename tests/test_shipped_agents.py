@@ -1,5 +1,5 @@
-"""The pre-trained Newton-task agents in ``examples/checkpoints``: they load into today's task
-and, on its nominal robot, score above doing nothing."""
+"""The pre-trained Newton-task agents in ``examples/checkpoints``: they load into today's task,
+score above doing nothing on its nominal robot, and adapt reward-free on the broken one."""
 
 from __future__ import annotations
 
@@ -8,9 +8,12 @@ import sys
 
 import numpy as np
 import pytest
+import torch
 
 from sb3_dreamer import DreamerV3
+from sb3_dreamer.adaptation import FreezePolicy
 from sb3_dreamer.evaluation import evaluate_progress
+from tests.test_adaptation import PoisonedRewards
 
 EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
 sys.path.insert(0, str(EXAMPLES))
@@ -30,3 +33,26 @@ def test_shipped_agent_beats_zero_action_on_the_nominal_robot(task):
     agent = float(np.mean(evaluate_progress(model, env, n_episodes=WORLDS, deterministic=True)))
     zero = reference_scores(task, WORLDS, SEED, names=("zero",))["zero"]
     assert agent > zero + 0.05, f"{task}: agent {agent:.3f}, zero action {zero:.3f}"
+
+
+@pytest.mark.skipif("OrbitalNavigation-v0" not in SHIPPED, reason="no shipped OrbitalNavigation-v0 agent")
+def test_reward_free_adaptation_of_the_shipped_orbital_agent_reads_no_reward_and_keeps_frozen_parts():
+    """The quickstart's path on the real task: the shipped agent adapts on ``thruster_failure``
+    with rewards that raise if read; only the paper's two parts move, the rest stays bit-identical."""
+    env = PoisonedRewards(make_vec_env("OrbitalNavigation-v0", num_envs=1, device="cpu", seed=SEED, randomize=False,
+                                       degradation="thruster_failure"), raising=True)
+    model = DreamerV3.load(EXAMPLES / "checkpoints" / "OrbitalNavigation-v0.zip", env=env, device="cpu",
+                           compile=False, buffer_size=1_000)
+    freeze = FreezePolicy.preset("dynamics")
+    wm = model.policy.world_model
+    before = {n: p.detach().clone() for n, p in wm.named_parameters()}
+    # Updates start with the first full sequence (33 steps), then one per step at this ratio.
+    model.reward_free_adapt(env, steps=41, train_ratio=256.0, world_model_lr=3e-5, freeze=freeze)
+
+    assert model._n_updates > 0 and "reward" not in model.adaptation_replay.data
+    for name, value in wm.named_parameters():
+        assert torch.isfinite(value).all(), name
+        trainable = any(name.startswith(f"{part}.") for part in freeze.trainable)
+        assert trainable or torch.equal(value, before[name]), f"frozen {name} changed"
+    for part in freeze.trainable:
+        assert any(not torch.equal(p, before[f"{part}.{n}"]) for n, p in wm.get_submodule(part).named_parameters()), part
