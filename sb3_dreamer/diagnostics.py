@@ -197,23 +197,33 @@ def open_loop_prediction(model: DreamerV3, trajectories: Trajectories, context: 
 
 
 class OpenLoopCallback(BaseCallback):
-    """Every ``every`` env steps, score the world model's open-loop prediction on fresh
-    trajectories of ``eval_env`` and log it (``world_model/open_loop/<key>``: mean over the
-    horizon; ``world_model/open_loop_h<h>/<key>`` at the first and last open-loop step).
+    """Every ``every`` env steps, score the world model's open-loop prediction and log it
+    (``world_model/open_loop/<key>``: mean over the horizon; ``world_model/open_loop_h<h>/<key>``
+    at the first and last open-loop step).
 
-    Works in ``learn``, ``reward_free_adapt`` and ``adapt`` (pass the broken robot as ``eval_env``
-    to watch adaptation). ``log_figure`` adds :meth:`OpenLoopPrediction.plot` as a TensorBoard
-    figure (needs matplotlib). ``history`` keeps ``(num_timesteps, mean_error)`` of every check.
+    It scores fresh trajectories of ``eval_env`` recorded with the current policy, or, given
+    ``trajectories``, always the same ones (then every point measures the model on the same data).
+    Works in ``learn``, ``reward_free_adapt`` and ``adapt``: pass the broken robot to watch
+    adaptation. ``log_figure`` adds :meth:`OpenLoopPrediction.plot` as a TensorBoard figure (needs
+    matplotlib). ``history`` keeps ``(num_timesteps, mean_error)`` of every check.
     """
 
-    def __init__(self, eval_env: GymEnv, every: int, context: int = 16, horizon: int = 32, sequences: int = 8,
-                 log_figure: bool = False, verbose: int = 0) -> None:
+    def __init__(self, eval_env: GymEnv | None = None, every: int = 10_000, context: int = 16, horizon: int = 32,
+                 sequences: int = 8, trajectories: Trajectories | None = None, log_figure: bool = False,
+                 verbose: int = 0) -> None:
         super().__init__(verbose)
-        self.eval_env = _as_vec_env(eval_env)
+        if (eval_env is None) == (trajectories is None):
+            raise ValueError("OpenLoopCallback needs exactly one of eval_env (fresh trajectories at every "
+                             "check) and trajectories (the same ones every time)")
+        self.eval_env = None if eval_env is None else _as_vec_env(eval_env)
+        self.trajectories = trajectories
         self.every = check_int("every", every, low=1)
         self.context = check_int("context", context, low=1)
         self.horizon = check_int("horizon", horizon, low=1)
         self.sequences = check_int("sequences", sequences, low=1)
+        if trajectories is not None and context + horizon > trajectories.length:
+            raise ValueError(f"context + horizon = {context + horizon} steps, but the trajectories have only "
+                             f"{trajectories.length}")
         self.log_figure = bool(log_figure)
         self.history: list[tuple[int, dict[str, float]]] = []
         self.last: OpenLoopPrediction | None = None
@@ -230,7 +240,8 @@ class OpenLoopCallback(BaseCallback):
 
     def evaluate(self) -> OpenLoopPrediction:
         """Score now and record the result in the model's logger."""
-        trajectories = collect_trajectories(self.model, self.eval_env, self.context + self.horizon, self.sequences)
+        trajectories = self.trajectories or collect_trajectories(self.model, self.eval_env,
+                                                                 self.context + self.horizon, self.sequences)
         result = open_loop_prediction(self.model, trajectories, self.context, self.horizon)
         self.last = result
         self.history.append((self.num_timesteps, result.mean_error))
