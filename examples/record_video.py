@@ -81,11 +81,17 @@ def record(envs: dict[str, VecEnv], policies: dict[str, Predictor], steps: int, 
     return frames
 
 
-def write(frames: Sequence[np.ndarray], path: pathlib.Path, fps: float) -> pathlib.Path:
-    """Write ``frames`` as a looping GIF (``.gif``, Pillow) or an MP4 (``.mp4``, imageio-ffmpeg)."""
+def write(frames: Sequence[np.ndarray], path: pathlib.Path, fps: float, colors: int = 32) -> pathlib.Path:
+    """Write ``frames`` as a looping GIF (``.gif``, Pillow) or an MP4 (``.mp4``, imageio-ffmpeg).
+
+    A GIF shares one palette of ``colors`` colours, taken from the first, middle and last frames,
+    without dithering: textured ground then compresses to a few hundred KB.
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix == ".gif":
-        images = [Image.fromarray(f).convert("P", palette=Image.Palette.ADAPTIVE, colors=64) for f in frames]
+        sample = Image.fromarray(np.concatenate([frames[0], frames[len(frames) // 2], frames[-1]], axis=0))
+        palette = sample.quantize(colors=colors, method=Image.Quantize.MEDIANCUT)
+        images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
         images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0,
                        optimize=True)
     elif path.suffix == ".mp4":
@@ -107,6 +113,7 @@ def main(argv: Sequence[str] | None = None) -> list[pathlib.Path]:
     parser.add_argument("--seconds", type=float, help="simulated time (default: one episode)")
     parser.add_argument("--stride", type=int, default=5, help="render every N-th env step")
     parser.add_argument("--fps", type=float, default=10.0, help="frames per second of the video")
+    parser.add_argument("--colors", type=int, default=32, help="GIF palette size")
     parser.add_argument("--width", type=int, default=160)
     parser.add_argument("--height", type=int, default=120)
     parser.add_argument("--seed", type=int, default=0)
@@ -138,7 +145,7 @@ def main(argv: Sequence[str] | None = None) -> list[pathlib.Path]:
     steps = env.task.config.episode_steps if args.seconds is None else round(args.seconds / env.control_dt)
     frames = record(envs, policies, steps, args.stride, (args.width, args.height))
     out = args.out or pathlib.Path("docs") / f"video_{args.task}"
-    paths = [write(frames, out.with_suffix(f".{fmt}"), args.fps) for fmt in args.format]
+    paths = [write(frames, out.with_suffix(f".{fmt}"), args.fps, args.colors) for fmt in args.format]
     speed = args.stride * env.control_dt * args.fps
     for path in paths:
         print(f"wrote {path} ({path.stat().st_size / 1024:.0f} KB, {len(frames)} frames, {speed:g}x real time)")
