@@ -1,8 +1,10 @@
 """Open-loop prediction error of a pre-trained world model on the broken robot, before and after
 reward-free adaptation.
 
-    python examples/diagnose_world_model.py                    # shipped orbital agent, cpu protocol
-    python examples/diagnose_world_model.py --preset quick     # shipped PointReach agent, a minute
+    python examples/diagnose_world_model.py                        # shipped orbital agent, cpu protocol
+    python examples/diagnose_world_model.py --freeze anchored \
+        --out docs/world_model_OrbitalNavigation-v0_anchored        # KL + reconstruction (ours)
+    python examples/diagnose_world_model.py --preset quick --context 5 --horizon 10 --every 100  # PointReach
 
 Real trajectories are recorded once with the pre-trained policy on the nominal and on the broken
 robot (nominal physics, fixed seed); the world model observes ``--context`` steps of each and
@@ -81,12 +83,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--task", choices=sorted(DEGRADATIONS), help="default: the preset's first task with a "
                         "shipped agent (OrbitalNavigation-v0 for cpu)")
     parser.add_argument("--checkpoint", type=pathlib.Path, help="default: examples/checkpoints/<task>.zip")
-    parser.add_argument("--minutes", type=float, default=2.0, help="minutes of reward-free interaction")
+    parser.add_argument("--minutes", type=float, default=1.0, help="minutes of reward-free interaction")
     parser.add_argument("--context", type=int, default=10, help="observed steps before predicting")
     parser.add_argument("--horizon", type=int, default=40, help="open-loop steps")
     parser.add_argument("--worlds", type=int, default=8, help="worlds recording the trajectories")
     parser.add_argument("--sequences", type=int, default=32, help="trajectories scored")
-    parser.add_argument("--every", type=int, default=200, help="score while adapting every N steps")
+    parser.add_argument("--every", type=int, default=150, help="score while adapting every N steps")
+    parser.add_argument("--freeze", help="FreezePolicy preset (default: the preset's)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--compile", action="store_true", help="compiled update loops (the cpu protocol's; "
                         "a minute of compiling, worth it for adaptations over ~5 minutes)")
@@ -94,6 +97,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
 
     protocol = select_protocol(args.preset)
+    freeze = args.freeze or protocol.freeze
     task = args.task or next(t for t in protocol.tasks if (CHECKPOINTS / f"{t}.zip").exists())
     checkpoint = args.checkpoint or CHECKPOINTS / f"{task}.zip"
     out = args.out or pathlib.Path("docs") / f"world_model_{task}"
@@ -111,7 +115,7 @@ def main(argv: list[str] | None = None) -> None:
                              trajectories=data["broken"])
     watch.history.append((0, results["broken, before"].mean_error))
     start = time.perf_counter()
-    model.reward_free_adapt(broken, minutes=args.minutes, train_ratio=protocol.train_ratio, freeze=protocol.freeze,
+    model.reward_free_adapt(broken, minutes=args.minutes, train_ratio=protocol.train_ratio, freeze=freeze,
                             world_model_lr=protocol.world_model_lr, action_noise=protocol.action_noise,
                             callback=watch, log_interval=None)
     elapsed = time.perf_counter() - start
@@ -126,7 +130,7 @@ def main(argv: list[str] | None = None) -> None:
         writer.writerow(["adaptation_steps", *keys])
         writer.writerows([[s, *(f"{e[k]:.5g}" for k in keys)] for s, e in watch.history])
     plot(out.with_suffix(".png"), f"{task} with {DEGRADATIONS[task]}: {args.minutes:g} min reward-free "
-         f"({args.preset} protocol, freeze={protocol.freeze})", results, watch.history, control_dt(broken))
+         f"({args.preset} protocol, freeze={freeze})", results, watch.history, control_dt(broken))
     print(f"{task} with {DEGRADATIONS[task]}: reward-free adaptation for {args.minutes:g} minutes ({elapsed:.0f} s); "
           f"open-loop error over {args.horizon} steps after {args.context} observed, {args.sequences} trajectories")
     for name, result in results.items():
