@@ -59,6 +59,16 @@ def test_zoo_continues_a_trained_agent_with_its_replay(zoo_run):
     assert model.num_timesteps == 64 and model._n_updates > before
 
 
+def test_zoo_env_options_work_with_dreamerv3(tmp_path):
+    # Several envs, VecNormalize, frame stacking and checkpoints, as the Zoo sets them up.
+    train(tmp_path, "-n", "96", "--eval-freq", "-1", "--save-freq", "64",
+          "--hyperparams", "n_envs:2", "normalize:True", "frame_stack:2")
+    run = tmp_path / "dreamerv3" / "Pendulum-v1_1"
+    model = DreamerV3.load(run / "Pendulum-v1.zip", device="cpu")
+    assert model.n_envs == 2 and model.observation_space.shape == (6,) and model._n_updates > 0
+    assert (run / "Pendulum-v1" / "vecnormalize.pkl").exists() and (run / "rl_model_64_steps.zip").exists()
+
+
 def test_a_trained_agent_with_other_shapes_is_refused(zoo_run, tmp_path):
     other = tmp_path / "other.yml"
     entry = yaml.safe_load(TEST_HYPERPARAMS.read_text())
