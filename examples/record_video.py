@@ -100,7 +100,8 @@ def write(frames: Sequence[np.ndarray], path: pathlib.Path, fps: float, colors: 
             import imageio_ffmpeg  # noqa: F401
         except ImportError as error:
             raise ImportError("MP4 output needs imageio and imageio-ffmpeg: pip install imageio imageio-ffmpeg") from error
-        imageio.mimwrite(path, list(frames), fps=fps, macro_block_size=8)
+        pad = ((0, -frames[0].shape[0] % 16), (0, -frames[0].shape[1] % 16), (0, 0))  # codecs' macro blocks
+        imageio.mimwrite(path, [np.pad(f, pad) for f in frames], fps=fps, macro_block_size=16)
     else:
         raise ValueError(f"unknown video format {path.suffix!r}; use .gif or .mp4")
     return path

@@ -36,7 +36,7 @@ class Trajectories:
 
     ``obs[key]`` is ``(N, T, dim)`` (flattened as the policy sees it) and ``actions`` ``(N, T, A)``
     the normalised agent actions (``[-1, 1]`` boxes or one-hot), ``actions[:, t]`` taken at
-    ``obs[:, t]``; ``obs[:, 0]`` is the first step of an episode or of the recording.
+    ``obs[:, t]``. A sequence may start mid-episode: the world model reads each from a fresh state.
     """
 
     obs: dict[str, np.ndarray]
@@ -130,11 +130,13 @@ def collect_trajectories(model: DreamerV3, env: GymEnv, length: int, sequences: 
         action, latent = policy.act(tensors, latent, prev_action, is_first, deterministic)
         obs, _, dones, _ = venv.step(policy.to_env_action(action))
         steps += 1
+        seen = {k: v.cpu().numpy() for k, v in tensors.items()}
+        taken = action.cpu().numpy()
         for i in range(n):
-            current[i].append(({k: v[i].cpu().numpy() for k, v in tensors.items()}, action[i].cpu().numpy()))
+            current[i].append(({k: v[i] for k, v in seen.items()}, taken[i]))
             if len(current[i]) == length:
                 windows.append((
-                    {k: np.stack([step[0][k] for step in current[i]]) for k in tensors},
+                    {k: np.stack([step[0][k] for step in current[i]]) for k in seen},
                     np.stack([step[1] for step in current[i]]),
                 ))
                 current[i] = []
