@@ -183,7 +183,7 @@ def test_evaluate_and_track_a_fixed_policy(pretrained_path):
     assert len(tracker.episodes) == 6 and tracker.episodes[-1].minutes == pytest.approx(0.1)
 
 
-@pytest.mark.parametrize("script", ["quickstart", "pretrain", "adapt", "reproduce_paper"])
+@pytest.mark.parametrize("script", ["quickstart", "pretrain", "adapt", "reproduce_paper", "diagnose_world_model"])
 def test_examples_have_help(script, monkeypatch, capsys):
     monkeypatch.syspath_prepend(str(EXAMPLES))
     with pytest.raises(SystemExit) as exit_:
