@@ -1,0 +1,257 @@
+"""Our DreamerV3 update beside NM512/r2dreamer's own, timed in the same process, interleaved.
+
+The peer's source (github.com/NM512/r2dreamer, measured at commit 546e4fa) stays outside this
+repository and is imported unmodified from ``--peer PATH``; it needs ``omegaconf``, ``tensordict``
+and PyYAML. Both agents get the same widths, batch, observation and action sizes (39-D
+observations and 12 actions, as ``OrbitalNavigation-v0``), device and thread count. The rounds
+alternate ours and the peer's, so that a shared machine's load hits both alike; the figure to
+report is the median over rounds of the peer's time over ours::
+
+    python examples/benchmark_peer.py --peer .dev/peer/r2dreamer_src --device cpu --threads 1 --compile
+    python examples/benchmark_peer.py --peer .dev/peer/r2dreamer_src --batch-size 8 --batch-length 32 --imag-last 8
+    python examples/benchmark_peer.py --peer .dev/peer/r2dreamer_src --device cuda --compile
+
+What each side times: ours is ``DreamerV3.train`` (replay sampling, the update, the latents
+written back); the peer's is ``Dreamer.update`` on a pool of random batches already on the device
+(its replay is stubbed out). Under ``--compile`` ours compiles the loops' step functions and the
+imagination losses, the peer its whole gradient computation (``torch.compile(_cal_grad,
+mode="reduce-overhead")``; on a CPU that takes minutes). On CUDA the peer runs its own fp16
+autocast and ours bf16 autocast under a CUDA graph (``--no-cuda-graph`` to run ours eagerly); on
+a CPU both run float32. The peer has no setting to imagine from fewer than all posterior states
+(its replay value loss bootstraps from every one of them), so ``--imag-last`` applies to ours only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+import types
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from benchmark import _fill_replay, _ShapeEnv, _sync  # noqa: E402
+
+from sb3_dreamer import DreamerV3  # noqa: E402
+from sb3_dreamer.presets import SIZES, ModelSize  # noqa: E402
+
+#: Files whose presence marks a NM512/r2dreamer source tree.
+PEER_FILES = ("dreamer.py", "rssm.py", "tools.py", "configs/configs.yaml", "configs/model/_base_.yaml",
+              "configs/model/size12M.yaml", "configs/env/dmc_proprio.yaml")
+
+
+def check_peer_source(path: str | os.PathLike) -> Path:
+    """``path`` as an absolute path if it holds a r2dreamer source tree; ValueError otherwise."""
+    root = Path(path).expanduser().resolve()
+    if not root.is_dir():
+        raise ValueError(f"--peer {path}: no such directory (expected a NM512/r2dreamer source tree)")
+    missing = [name for name in PEER_FILES if not (root / name).is_file()]
+    if missing:
+        raise ValueError(f"--peer {path} is not a NM512/r2dreamer source tree: missing {', '.join(missing)}")
+    return root
+
+
+def _drop(config, *keys: str) -> None:
+    """Remove ``keys`` where present, without resolving their interpolations."""
+    for key in keys:
+        if key in config:
+            del config[key]
+
+
+def _peer_config(root: Path, size: ModelSize, args: argparse.Namespace):
+    """The peer's hydra config for vector observations, composed by hand (no hydra needed)."""
+    from omegaconf import OmegaConf
+
+    configs = root / "configs"
+    top = OmegaConf.load(configs / "configs.yaml")
+    _drop(top, "defaults", "hydra", "logdir")  # hydra-only keys; logdir needs hydra's ${now:}
+    env = OmegaConf.load(configs / "env" / "dmc_proprio.yaml")  # mlp_keys '.*', no CNN
+    _drop(env, "defaults")
+    model = OmegaConf.load(configs / "model" / "size12M.yaml")
+    _drop(model, "defaults")
+    model = OmegaConf.merge(OmegaConf.load(configs / "model" / "_base_.yaml"), model,
+                            dict(deter=size.deter, hidden=size.hidden, discrete=size.classes, units=size.units))
+    cfg = OmegaConf.merge(OmegaConf.create({"env": env, "model": model}), top)  # hydra's order
+    cfg.device = args.device
+    cfg.batch_size = args.batch_size
+    cfg.batch_length = args.batch_length
+    cfg.model.compile = bool(args.compile)
+    cfg.model.rep_loss = "dreamer"  # DreamerV3's decoder reconstruction, as ours (the peer's default is Barlow)
+    cfg.model.imag_horizon = 15
+    OmegaConf.resolve(cfg)
+    return cfg
+
+
+class _PeerReplay:
+    """Stands in for the peer's ``buffer.Buffer``: a pool of random batches on the device."""
+
+    def __init__(self, agent, args: argparse.Namespace, device: torch.device, pool: int = 4) -> None:
+        from tensordict import TensorDict
+
+        B, T = args.batch_size, args.batch_length
+        gen = torch.Generator().manual_seed(1)
+        is_first = torch.zeros(B, T, 1, dtype=torch.bool)
+        is_first[:, 0] = True
+        self.pool = [
+            TensorDict(
+                {
+                    "state": torch.randn(B, T, args.obs_dim, generator=gen),
+                    "action": torch.rand(B, T, args.action_dim, generator=gen) * 2 - 1,
+                    "reward": torch.randn(B, T, 1, generator=gen),
+                    "is_first": is_first,
+                    "is_last": torch.zeros(B, T, 1, dtype=torch.bool),
+                    "is_terminal": torch.zeros(B, T, 1, dtype=torch.bool),
+                },
+                batch_size=(B, T),
+            ).to(device)
+            for _ in range(pool)
+        ]
+        initial = agent.get_initial_state(B)
+        self.initial = (initial["stoch"].clone(), initial["deter"].clone())
+        self.calls = 0
+
+    def sample(self):
+        self.calls += 1
+        return self.pool[self.calls % len(self.pool)], None, self.initial
+
+    def update(self, index, stoch, deter) -> None:
+        """The peer writes latents back into its replay here; the pool keeps none."""
+
+
+def build_peer(root: Path, size: ModelSize, args: argparse.Namespace) -> Callable[[], None]:
+    """One update of the peer's agent, as a callable; imports the peer from ``root``."""
+    sys.path.insert(0, str(root))
+    try:
+        import torch.utils.tensorboard  # noqa: F401  (the peer's tools.py imports it, for logging only)
+    except ImportError:
+        sys.modules["torch.utils.tensorboard"] = types.SimpleNamespace(SummaryWriter=None)
+    import dreamer as peer_dreamer
+    import tools as peer_tools
+
+    device = torch.device(args.device)
+    if device.type != "cuda":
+        # The peer wraps its gradient computation in fp16 autocast; float32 on a CPU, as ours.
+        autocast = torch.amp.autocast
+        peer_dreamer.autocast = lambda device_type, dtype=None, **kw: autocast(device_type, dtype=dtype, enabled=False)
+    cfg = _peer_config(root, size, args)
+    peer_tools.set_seed_everywhere(0)
+    obs_space = types.SimpleNamespace(spaces={"state": types.SimpleNamespace(shape=(args.obs_dim,))})
+    act_space = types.SimpleNamespace(shape=(args.action_dim,))  # a Box: the bounded-normal actor
+    with contextlib.redirect_stdout(io.StringIO()):  # the peer prints its parameter counts
+        agent = peer_dreamer.Dreamer(cfg.model, obs_space, act_space).to(device)
+    replay = _PeerReplay(agent, args, device)
+    return lambda: agent.update(replay)
+
+
+def build_ours(size_name: str, args: argparse.Namespace) -> Callable[[], None]:
+    """One update of ours (``DreamerV3.train(1)``), as a callable."""
+    config = {"imag_last": args.imag_last} if args.imag_last else None
+    model = DreamerV3("MlpPolicy", _ShapeEnv(args.obs_dim, args.action_dim), size=size_name,
+                      batch_size=args.batch_size, batch_length=args.batch_length,
+                      buffer_size=max(10_000, 4 * args.batch_length), config=config,
+                      cuda_graph=False if args.no_cuda_graph else None, compile=args.compile,
+                      device=args.device, seed=0)
+    _fill_replay(model, max(1_000, 4 * args.batch_length))
+    return lambda: model.train(1)
+
+
+def time_updates(update: Callable[[], None], count: int, device: torch.device) -> list[float]:
+    """Seconds of each of ``count`` updates."""
+    times = []
+    for _ in range(count):
+        _sync(device)
+        start = time.perf_counter()
+        update()
+        _sync(device)
+        times.append(time.perf_counter() - start)
+    return times
+
+
+def interleaved(runs: dict[str, Callable[[], None]], rounds: int, updates: int,
+                device: torch.device) -> dict[str, list[float]]:
+    """Per round and agent, the median seconds of ``updates`` updates; agents alternate in each round."""
+    medians: dict[str, list[float]] = {name: [] for name in runs}
+    for r in range(rounds):
+        order = list(runs) if r % 2 == 0 else list(runs)[::-1]
+        for name in order:
+            medians[name].append(statistics.median(time_updates(runs[name], updates, device)))
+        print(f"round {r + 1}: " + ", ".join(f"{n} {medians[n][-1] * 1e3:.1f} ms" for n in runs), flush=True)
+    return medians
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--peer", required=True, help="a NM512/r2dreamer source tree (never committed here)")
+    parser.add_argument("--size", default="size1m", choices=[s for s in SIZES if s != "debug"])
+    parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    parser.add_argument("--batch-size", type=int, default=16)
+    parser.add_argument("--batch-length", type=int, default=64)
+    parser.add_argument("--imag-last", type=int, default=0, help="ours imagines from the last K states (0: all)")
+    parser.add_argument("--obs-dim", type=int, default=39)
+    parser.add_argument("--action-dim", type=int, default=12)
+    parser.add_argument("--compile", action=argparse.BooleanOptionalAction, default=False,
+                        help="torch.compile both updates (the peer's whole gradient step: minutes on a CPU)")
+    parser.add_argument("--no-cuda-graph", action="store_true", help="ours without its CUDA graph")
+    parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (CPU)")
+    parser.add_argument("--warmup", type=int, default=None, help="updates of each before timing (cpu 2, cuda 10)")
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--updates", type=int, default=None, help="timed updates per round and agent (cpu 3, cuda 20)")
+    parser.add_argument("--json", default=None, help="append the result as one JSON line to this file")
+    args = parser.parse_args(argv)
+    try:
+        args.peer = check_peer_source(args.peer)
+    except ValueError as error:
+        parser.error(str(error))
+    if min(args.batch_size, args.batch_length, args.rounds, args.obs_dim, args.action_dim) < 1 or args.imag_last < 0:
+        parser.error("batch sizes, rounds and dims must be positive and --imag-last non-negative")
+    return args
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    device = torch.device(args.device)
+    cuda = device.type == "cuda"
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    torch.set_float32_matmul_precision("high")  # as the peer's train.py; for both agents alike
+    warmup = args.warmup if args.warmup is not None else (10 if cuda else 2)
+    updates = args.updates if args.updates is not None else (20 if cuda else 3)
+    torch.manual_seed(0)
+    runs = {"ours": build_ours(args.size, args), "peer": build_peer(args.peer, SIZES[args.size], args)}
+    for name, update in runs.items():
+        start = time.perf_counter()
+        time_updates(update, warmup, device)
+        print(f"{name}: {warmup} warm-up updates (compile included) in {time.perf_counter() - start:.1f} s", flush=True)
+    medians = interleaved(runs, args.rounds, updates, device)
+    ratios = [p / o for o, p in zip(medians["ours"], medians["peer"])]
+    ours_ms, peer_ms = (statistics.median(medians[n]) * 1e3 for n in ("ours", "peer"))
+    hardware = torch.cuda.get_device_name(device) if cuda else f"{platform.processor() or platform.machine()}"
+    result = dict(size=args.size, batch=f"{args.batch_size}x{args.batch_length}", imag_last=args.imag_last,
+                  device=str(device), hardware=hardware, threads=torch.get_num_threads(), compile=args.compile,
+                  torch=torch.__version__, rounds=args.rounds, updates_per_round=updates,
+                  ours_ms=round(ours_ms, 1), peer_ms=round(peer_ms, 1),
+                  ratio_peer_over_ours=round(statistics.median(ratios), 3),
+                  ratio_min=round(min(ratios), 3), ratio_max=round(max(ratios), 3),
+                  load_average=list(os.getloadavg()))
+    print(f"{args.size} {result['batch']} imag_last={args.imag_last or 'all'} on {hardware} "
+          f"({result['threads']} threads), {'compiled' if args.compile else 'eager'}: ours {ours_ms:.1f} ms, "
+          f"peer {peer_ms:.1f} ms, peer/ours {result['ratio_peer_over_ours']:.2f} "
+          f"(rounds {result['ratio_min']:.2f}-{result['ratio_max']:.2f}); load average "
+          + " ".join(f"{x:.2f}" for x in result["load_average"]))
+    if args.json:
+        with open(args.json, "a") as f:
+            f.write(json.dumps(result) + "\n")
+    return result
+
+
+if __name__ == "__main__":
+    main()
