@@ -1,28 +1,36 @@
-"""Throughput of the adaptation loop, and what 60 minutes of interaction cost in wall-clock time.
+"""Speed of reward-free adaptation against real time, per task and protocol.
 
-    python examples/benchmark_adaptation.py --device cuda                       # OrbitalNavigation, size1m
-    python examples/benchmark_adaptation.py --task PointReach --preset quick --device cpu
+    python examples/benchmark_adaptation.py --device cpu                     # the three tasks, paper and cpu
+    python examples/benchmark_adaptation.py --task OrbitalNavigation-v0 --preset paper --updates 200
+    python examples/benchmark_adaptation.py --device cuda --updates 500
 
-Times ``reward_free_adapt`` and ``adapt`` on one broken world at the preset's training ratio
-(2048 for ``paper``) from an untrained agent (an update costs the same whatever the weights),
-after a short warm-up run that compiles Warp kernels. Env steps/s is updates/s over the updates
-per env step; each timed run also includes one CUDA-graph capture and the first sequence of
-steps before any update, so use enough ``--steps``.
+For each task and protocol, runs ``reward_free_adapt`` (``--method adapt`` for the privileged
+baseline) on one broken world at the protocol's training ratio (2048 for ``paper``, 256 for
+``cpu``) and reports updates/s, env steps/s and the real-time ratio: seconds of interaction (env
+steps times the task's ``control_dt``) per wall-clock second. A ratio of 1 keeps up with the
+robot; the updates/s that needs is printed beside it. The agent is untrained (an update costs the
+same whatever the weights); a short warm-up run first compiles Warp kernels (and, with
+``compile``, the update's loops), and each timed run still includes the env steps before its
+first update, so the figures are slight lower bounds. The update dominates the wall time.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import time
 
 import torch
 from pretrain import policy_for
-from stable_baselines3.common.callbacks import BaseCallback
 from protocol import PROTOCOLS, select_protocol
+from stable_baselines3.common.callbacks import BaseCallback
 from tasks import DEGRADATIONS, make_env
 
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.adaptation import control_dt
+
+NEWTON_TASKS = ("OrbitalNavigation-v0", "PlanetaryTraversal-v0", "Screwdriving-v0")
 
 
 class CountUpdates(BaseCallback):
@@ -38,39 +46,65 @@ class CountUpdates(BaseCallback):
         self.updates += self.model._n_updates
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--preset", choices=sorted(PROTOCOLS), default="paper")
-    parser.add_argument("--task", choices=sorted(DEGRADATIONS), default="OrbitalNavigation-v0")
-    parser.add_argument("--steps", type=int, default=1000, help="timed env steps per method")
-    parser.add_argument("--device", default="auto", help="torch device of the agent: auto, cpu, cuda")
-    args = parser.parse_args(argv)
+def measure(task: str, preset: str, method: str, updates: int, device: str, compile: bool | None) -> dict:
+    """One timed adaptation run of about ``updates`` updates; its speed and real-time ratio."""
+    protocol = PROTOCOLS[preset]
+    env = make_env(task, broken=True, num_envs=1, seed=0, randomize=False, device=None if device == "auto" else device)
+    dt = control_dt(env)
+    if dt is None:
+        raise ValueError(f"{task} reports no control_dt, so its real-time ratio is unknown")
+    kwargs = dict(protocol.model)
+    if compile is not None:
+        kwargs["compile"] = compile
+    model = DreamerV3(policy_for(env.observation_space), env, seed=0, device=device, **kwargs)
+    per_step = protocol.train_ratio / (model.batch_size * model.batch_length)  # updates per env step
+    run = getattr(model, method)
+    options = {"train_ratio": protocol.train_ratio, "world_model_lr": protocol.world_model_lr}
+    run(env, steps=model.batch_length + math.ceil(2 / per_step), **options)  # compile kernels, allocate
+    counter = CountUpdates()
+    steps = model.batch_length + math.ceil(updates / per_step)
+    start = time.perf_counter()
+    run(env, steps=steps, callback=counter, **options)
+    if model.device.type == "cuda":
+        torch.cuda.synchronize()
+    wall = time.perf_counter() - start
+    env.close()
+    return dict(task=task, hz=1.0 / dt, preset=preset, batch=model.batch_size,
+                length=model.batch_length, ratio=protocol.train_ratio, compile=model._updater.compile,
+                updates=counter.updates, updates_per_s=counter.updates / wall, steps_per_s=steps / wall,
+                real_time=steps * dt / wall, needed=per_step / dt, device=str(model.device))
 
-    protocol = select_protocol(args.preset)
-    env = make_env(args.task, broken=True, num_envs=1, seed=0, randomize=False,
-                   device=None if args.device == "auto" else args.device)
-    model = DreamerV3(policy_for(env.observation_space), env, seed=0, device=args.device, **protocol.model)
-    model.learning_starts = 0  # update as soon as the fresh replay holds one sequence
-    per_step = protocol.train_ratio / (model.batch_size * model.batch_length)
-    kwargs = {"train_ratio": protocol.train_ratio, "world_model_lr": protocol.world_model_lr}
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--task", nargs="+", choices=sorted(DEGRADATIONS), default=list(NEWTON_TASKS))
+    parser.add_argument("--preset", nargs="+", choices=sorted(PROTOCOLS), default=["paper", "cpu"])
+    parser.add_argument("--method", choices=("reward_free_adapt", "adapt"), default="reward_free_adapt")
+    parser.add_argument("--updates", type=int, default=100, help="timed updates per run (about)")
+    parser.add_argument("--device", default="auto", help="torch device of the agent: auto, cpu, cuda")
+    parser.add_argument("--compile", action=argparse.BooleanOptionalAction, default=None,
+                        help="torch.compile the update's loops (default: the protocol's setting)")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="torch intra-op threads (default: 1 for the cpu and quick protocols, else torch's)")
+    args = parser.parse_args(argv)
+    if args.updates < 1:
+        parser.error(f"--updates must be positive, got {args.updates}")
     rows = []
-    for name in ("reward_free_adapt", "adapt"):
-        method = getattr(model, name)
-        method(env, steps=model.batch_length + 16, **kwargs)  # compile kernels, allocate
-        counter = CountUpdates()
-        start = time.perf_counter()
-        method(env, steps=args.steps, callback=counter, **kwargs)
-        if model.device.type == "cuda":
-            torch.cuda.synchronize()
-        ups = counter.updates / (time.perf_counter() - start)
-        steps_per_s = ups / per_step
-        per_hour = 3600.0 / control_dt(env)
-        rows.append((name, ups, steps_per_s, per_hour / steps_per_s / 60.0))
-    print(f"{args.task} ({DEGRADATIONS[args.task]}), {protocol.model['size']}, ratio {protocol.train_ratio:g}, "
-          f"device {model.device}")
-    print(f"{'method':<20}{'updates/s':>11}{'env steps/s':>13}{'wall min per 60 min':>21}")
-    for name, ups, steps_per_s, minutes in rows:
-        print(f"{name:<20}{ups:>11.1f}{steps_per_s:>13.2f}{minutes:>21.1f}")
+    print(f"{'task':<22}{'Hz':>4} {'preset':<7}{'batch':>6} {'ratio':>6} {'compile':>8}{'updates':>8}"
+          f"{'updates/s':>10}{'env steps/s':>12}{'real time x':>12}{'updates/s for 1x':>17}", flush=True)
+    for task in args.task:
+        for preset in args.preset:
+            select_protocol(preset)
+            if args.threads:
+                torch.set_num_threads(args.threads)
+            r = measure(task, preset, args.method, args.updates, args.device, args.compile)
+            rows.append(r)
+            print(f"{task:<22}{r['hz']:>4.0f} {preset:<7}{r['batch']:>3}x{r['length']:<2} {r['ratio']:>6.0f} "
+                  f"{str(r['compile']):>8}{r['updates']:>8}{r['updates_per_s']:>10.2f}{r['steps_per_s']:>12.3f}"
+                  f"{r['real_time']:>12.4f}{r['needed']:>17.0f}", flush=True)
+    print(f"method {args.method}, device {rows[0]['device']}, torch {torch.__version__}, "
+          f"{torch.get_num_threads()} threads, load average " + " ".join(f"{x:.2f}" for x in os.getloadavg()))
+    return rows
 
 
 if __name__ == "__main__":

@@ -140,10 +140,16 @@ class Behavior(nn.Module):
         self.retnorm = ReturnNormalizer(config.retnorm_rate, config.retnorm_limit, config.retnorm_low,
                                         config.retnorm_high)
         self.imagine_loop_step = self.imagine_step
+        self.imagination_loss_run = self.imagination_loss
 
     def compile_loops(self, enabled: bool = True) -> None:
-        """Run :meth:`imagine`'s per-step function through ``torch.compile`` (see RSSM.compile_loops)."""
+        """Run :meth:`imagine`'s per-step function through ``torch.compile`` (see RSSM.compile_loops),
+        and :meth:`imagination_loss` too (``imagination_loss_run``): its heads over every imagined
+        state are memory-bound chains of small ops (255-bin softmaxes, two-hot targets) that
+        inductor fuses, backward included."""
         self.imagine_loop_step = torch.compile(self.imagine_step, dynamic=False) if enabled else self.imagine_step
+        self.imagination_loss_run = (torch.compile(self.imagination_loss, dynamic=False) if enabled
+                                     else self.imagination_loss)
 
     def imagine_step(self, rssm: RSSM, state: Latent, step: RecurrentStep) -> tuple[torch.Tensor, Latent]:
         """The actor's action in ``state`` and the prior state it leads to."""

@@ -59,7 +59,7 @@ def dreamer_loss(policy: DreamerPolicy, batch: dict[str, torch.Tensor], scales: 
     K = min(cfg.imag_last or T, T)
     starts = Latent(post.deter[:, -K:].reshape(B * K, -1), post.stoch[:, -K:].reshape(B * K, size.stoch, size.classes))
     feats, actions = behavior.imagine(wm.rssm, starts, cfg.imag_length)
-    actor_loss, critic_loss, start_returns, metrics = behavior.imagination_loss(
+    actor_loss, critic_loss, start_returns, metrics = behavior.imagination_loss_run(
         feats, actions, wm.reward_head, wm.continue_head
     )
     total = out.loss + scales.policy * actor_loss.mean() + scales.value * critic_loss.mean()

@@ -90,22 +90,30 @@ class RecurrentStep:
     The three input projections become one block-diagonal matmul with a grouped RMSNorm. The
     hidden layer's per-block input ``[deter_i, inputs]`` splits into the blocks' deter weights
     and their shared input weights, one dense matrix; small enough block-diagonal weights
-    become dense matrices too (``SequenceModel.DENSE_LIMIT``). Gradients reach the recipe's
-    parameters through the assembly. Under autocast the weights are cast here, once.
+    become dense matrices too (``SequenceModel.DENSE_LIMIT``). Above that limit the step is
+    FLOP-bound, so the deter projection runs as its own matmul instead of multiplying the
+    block-diagonal input matrix's zeros (a third of its entries are nonzero). Gradients reach the
+    recipe's parameters through the assembly. Under autocast the weights are cast here, once.
     """
 
     def __init__(self, model: SequenceModel) -> None:
         device = model.hidden.weight.device.type
         self.dtype = torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else None
         projections = (model.deter_in, model.stoch_in, model.action_in)
-        self.in_weight = self._cast(torch.block_diag(*(p[0].weight.t() for p in projections)))
-        self.in_bias = self._cast(torch.cat([p[0].bias for p in projections]))
+        limit = SequenceModel.DENSE_LIMIT.get(device, 0)
+        self.dense = 3 * model.deter * model.deter <= limit
+        if self.dense:
+            self.in_weight = self._cast(torch.block_diag(*(p[0].weight.t() for p in projections)))
+            self.in_bias = self._cast(torch.cat([p[0].bias for p in projections]))
+        else:
+            self.deter_in_weight = self._cast(model.deter_in[0].weight.t())
+            self.deter_in_bias = self._cast(model.deter_in[0].bias)
+            self.in_weight = self._cast(torch.block_diag(*(p[0].weight.t() for p in projections[1:])))
+            self.in_bias = self._cast(torch.cat([p[0].bias for p in projections[1:]]))
         self.in_scale = torch.stack([p[1].scale for p in projections])
         self.in_eps = model.deter_in[1].eps
         per_block = model.deter // model.blocks
         hidden = model.hidden.weight  # (blocks, per_block + 3 * hidden, per_block)
-        limit = SequenceModel.DENSE_LIMIT.get(device, 0)
-        self.dense = 3 * model.deter * model.deter <= limit
         deter_weight = hidden[:, :per_block]
         shared = hidden[:, per_block:].transpose(0, 1).reshape(-1, model.deter)
         if self.dense:
@@ -127,8 +135,13 @@ class RecurrentStep:
         lead = deter.shape[:-1]
         flat = deter.reshape(-1, deter.shape[-1])
         action = SequenceModel.squash_action(action).reshape(flat.shape[0], -1)
-        x = torch.cat([flat, stoch.reshape(flat.shape[0], -1), action], -1)
-        x = torch.addmm(self.in_bias, x, self.in_weight)
+        if self.dense:
+            x = torch.addmm(self.in_bias, torch.cat([flat, stoch.reshape(flat.shape[0], -1), action], -1),
+                            self.in_weight)
+        else:
+            x = torch.cat([torch.addmm(self.deter_in_bias, flat, self.deter_in_weight),
+                           torch.addmm(self.in_bias, torch.cat([stoch.reshape(flat.shape[0], -1), action], -1),
+                                       self.in_weight)], -1)
         x = nn.functional.silu(rms_norm(x.unflatten(-1, self.in_scale.shape), self.in_scale, self.in_eps).flatten(-2))
         flat_in = flat.to(x.dtype)
         if self.dense:

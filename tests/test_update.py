@@ -1,5 +1,5 @@
-"""The update's torch.compile switch: the compiled loops compute the eager update, and a failed
-compile falls back to eager loops with a warning instead of stopping training."""
+"""The update's torch.compile switch: the compiled loops and imagination losses compute the eager
+update, and a failed compile falls back to eager code with a warning instead of stopping training."""
 
 import functools
 
@@ -25,6 +25,8 @@ def test_compiled_loops_compute_the_eager_update(monkeypatch):
     compiled = _trained(compile=True)
     assert compiled._updater.compile and compiled._n_updates > 0
     assert compiled.policy.world_model.rssm.observe_loop_step is not compiled.policy.world_model.rssm.observe_step
+    behavior = compiled.policy.behavior
+    assert behavior.imagination_loss_run is not behavior.imagination_loss
     eager = _trained(compile=False)
     for (name, a), b in zip(compiled.policy.state_dict().items(), eager.policy.state_dict().values()):
         torch.testing.assert_close(a, b, msg=name)

@@ -49,6 +49,31 @@ def test_assembled_step_matches_the_per_block_recipe(dense, monkeypatch):
         torch.testing.assert_close(ours_grad, p.grad, rtol=1e-4, atol=1e-5)
 
 
+def test_split_input_projection_matches_the_dense_step(monkeypatch):
+    # Above DENSE_LIMIT the deter projection runs as its own matmul instead of one block-diagonal
+    # matmul over [deter, stoch, action]: the same step, values and gradients.
+    torch.manual_seed(1)
+    size = SIZES["debug"]
+    model = SequenceModel(size, action_dim=3)
+    for p in model.parameters():
+        p.data.add_(0.1 * torch.randn_like(p))
+    deter = torch.randn(6, size.deter, requires_grad=True)
+    stoch = nn.functional.one_hot(torch.randint(0, size.classes, (6, size.stoch)), size.classes).float()
+    action = 2.0 * torch.randn(6, 3)
+    results = []
+    for limit in ({"cpu": 1 << 30}, {}):
+        monkeypatch.setattr(SequenceModel, "DENSE_LIMIT", limit)
+        step = model.stepper()
+        assert step.dense is bool(limit)
+        out = step(deter, stoch.flatten(-2), action)
+        grads = torch.autograd.grad(out.square().sum(), [deter, *model.parameters()])
+        results.append((out, grads))
+    (dense_out, dense_grads), (split_out, split_grads) = results
+    torch.testing.assert_close(split_out, dense_out, rtol=1e-5, atol=1e-6)
+    for a, b in zip(split_grads, dense_grads):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+
+
 def test_block_linear_init_uses_the_full_fan_in():
     # The official BlockLinear's fan-in is the whole input width (its kernel's fans count the
     # blocks), so every block starts with std 1 / sqrt(in_features), truncated at two sigma.
