@@ -8,10 +8,11 @@ For each task and protocol, runs ``reward_free_adapt`` (``--method adapt`` for t
 baseline) on one broken world at the protocol's training ratio (2048 for ``paper``, 256 for
 ``cpu``) and reports updates/s, env steps/s and the real-time ratio: seconds of interaction (env
 steps times the task's ``control_dt``) per wall-clock second. A ratio of 1 keeps up with the
-robot; the updates/s that needs is printed beside it. The agent is untrained (an update costs the
-same whatever the weights); a short warm-up run first compiles Warp kernels (and, with
-``compile``, the update's loops), and each timed run still includes the env steps before its
-first update, so the figures are slight lower bounds. The update dominates the wall time.
+robot; the updates/s that needs is printed beside it. Env steps/s are the steady state, updates/s
+over the updates per env step; the timed run's wall time also holds the env steps that fill the
+fresh replay before the first update, so the figures are slight lower bounds. The agent is
+untrained (an update costs the same whatever the weights); a short warm-up run first compiles
+Warp kernels (and, with ``compile``, the update's loops).
 """
 
 from __future__ import annotations
@@ -67,12 +68,12 @@ def measure(task: str, preset: str, method: str, updates: int, device: str, comp
     run(env, steps=steps, callback=counter, **options)
     if model.device.type == "cuda":
         torch.cuda.synchronize()
-    wall = time.perf_counter() - start
+    ups = counter.updates / (time.perf_counter() - start)
     env.close()
     return dict(task=task, hz=1.0 / dt, preset=preset, batch=model.batch_size,
                 length=model.batch_length, ratio=protocol.train_ratio, compile=model._updater.compile,
-                updates=counter.updates, updates_per_s=counter.updates / wall, steps_per_s=steps / wall,
-                real_time=steps * dt / wall, needed=per_step / dt, device=str(model.device))
+                updates=counter.updates, updates_per_s=ups, steps_per_s=ups / per_step, real_time=ups / per_step * dt,
+                needed=per_step / dt, device=str(model.device))
 
 
 def main(argv: list[str] | None = None) -> list[dict]:
