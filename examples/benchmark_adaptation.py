@@ -32,6 +32,8 @@ from sb3_dreamer import DreamerV3
 from sb3_dreamer.adaptation import control_dt
 
 NEWTON_TASKS = ("OrbitalNavigation-v0", "PlanetaryTraversal-v0", "Screwdriving-v0")
+#: Replay capacity of the timed agents: 60 minutes of one world at 50 Hz.
+REPLAY_STEPS = 200_000
 
 
 class CountUpdates(BaseCallback):
@@ -54,7 +56,8 @@ def measure(task: str, preset: str, method: str, updates: int, device: str, comp
     dt = control_dt(env)
     if dt is None:
         raise ValueError(f"{task} reports no control_dt, so its real-time ratio is unknown")
-    kwargs = dict(protocol.model)
+    # The paper's 5 M-step replay would take 13 GiB; an update costs the same at any replay size.
+    kwargs = {**protocol.model, "buffer_size": min(protocol.model.get("buffer_size", REPLAY_STEPS), REPLAY_STEPS)}
     if compile is not None:
         kwargs["compile"] = compile
     model = DreamerV3(policy_for(env.observation_space), env, seed=0, device=device, **kwargs)

@@ -54,8 +54,9 @@ class DreamerV3(BaseAlgorithm):
     :param config: overrides of :class:`~sb3_dreamer.presets.DreamerConfig` hyper-parameters.
     :param cuda_graph: capture the update in a CUDA graph (default: on when the device is CUDA).
     :param amp: bf16 autocast in the update (default: on when the device is CUDA).
-    :param compile: ``torch.compile`` the per-step functions of the update's loops over time
-        (default: on when the device is CUDA; the first update then takes a minute or so).
+    :param compile: ``torch.compile`` the per-step functions of the update's loops over time and
+        its imagination losses (default: on when the device is CUDA; the first update then takes a
+        few minutes).
     """
 
     policy_aliases = {"MlpPolicy": MlpPolicy, "MultiInputPolicy": MultiInputPolicy}

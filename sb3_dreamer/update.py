@@ -4,7 +4,8 @@
 (B, T + 1) (one step of replay context, then T trained steps), back-propagates, steps LaProp and
 the slow critic. The step has static shapes and no host syncs, so on CUDA it is captured once in
 a CUDA graph and replayed afterwards, its forward runs in bf16 autocast, and the per-step functions
-of its two loops over time (posterior and imagination) go through ``torch.compile``.
+of its two loops over time (posterior and imagination) and the imagination losses go through
+``torch.compile``.
 """
 
 from __future__ import annotations
