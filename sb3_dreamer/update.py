@@ -4,7 +4,8 @@
 (B, T + 1) (one step of replay context, then T trained steps), back-propagates, steps LaProp and
 the slow critic. The step has static shapes and no host syncs, so on CUDA it is captured once in
 a CUDA graph and replayed afterwards, its forward runs in bf16 autocast, and the per-step functions
-of its two loops over time (posterior and imagination) go through ``torch.compile``.
+of its two loops over time (posterior and imagination) and the imagination losses go through
+``torch.compile``.
 """
 
 from __future__ import annotations
@@ -59,7 +60,7 @@ def dreamer_loss(policy: DreamerPolicy, batch: dict[str, torch.Tensor], scales: 
     K = min(cfg.imag_last or T, T)
     starts = Latent(post.deter[:, -K:].reshape(B * K, -1), post.stoch[:, -K:].reshape(B * K, size.stoch, size.classes))
     feats, actions = behavior.imagine(wm.rssm, starts, cfg.imag_length)
-    actor_loss, critic_loss, start_returns, metrics = behavior.imagination_loss(
+    actor_loss, critic_loss, start_returns, metrics = behavior.imagination_loss_run(
         feats, actions, wm.reward_head, wm.continue_head
     )
     total = out.loss + scales.policy * actor_loss.mean() + scales.value * critic_loss.mean()
