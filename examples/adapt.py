@@ -32,11 +32,12 @@ def adaptation_env(task: str, seed: int, device: str = "auto") -> VecEnv:
                     device=None if device == "auto" else device)
 
 
-def load_for_adaptation(checkpoint: pathlib.Path, task: str, seed: int,
-                        device: str = "auto") -> tuple[DreamerV3, VecEnv]:
-    """The pre-trained agent and its :func:`adaptation_env`, both seeded with ``seed``."""
+def load_for_adaptation(checkpoint: pathlib.Path, task: str, seed: int, device: str = "auto",
+                        **overrides) -> tuple[DreamerV3, VecEnv]:
+    """The pre-trained agent (with ``DreamerV3.load`` ``overrides``) and its :func:`adaptation_env`,
+    both seeded with ``seed``."""
     env = adaptation_env(task, seed, device)
-    model = DreamerV3.load(checkpoint, env=env, device=device)
+    model = DreamerV3.load(checkpoint, env=env, device=device, **overrides)
     model.set_random_seed(seed)
     return model, env
 

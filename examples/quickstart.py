@@ -81,7 +81,8 @@ def main(argv: list[str] | None = None) -> None:
                  device=args.device).save(checkpoint)
     elif not checkpoint.exists():
         parser.error(f"no pre-trained agent at {checkpoint}: pass --checkpoint, or --from-scratch to make one")
-    model, broken = load_for_adaptation(checkpoint, task, args.seed, args.device)
+    # Eager loops: compiling them costs minutes on a CPU, more than a short window gains back.
+    model, broken = load_for_adaptation(checkpoint, task, args.seed, args.device, compile=False)
 
     def evaluate(broken_robot: bool) -> np.ndarray:
         return evaluate_progress(model, evaluation_env(task, broken_robot, args.seed, args.device), args.episodes)
