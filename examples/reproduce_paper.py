@@ -19,8 +19,10 @@ on fresh episodes of the broken robot, beside the pre-trained agent's on the nom
 finished (task, agent, seed) is kept in ``<out>/parts/`` so an interrupted run continues where it
 stopped. Writes ``progress.csv`` (task, agent, seed, minutes, progress), ``summary.csv`` (end-of-
 window scores per seed) and ``progress_<task>.png`` (mean and standard deviation over seeds), and
-prints per task the end-of-window table and the reward-free recovery: its gain over zero-shot as
-a fraction of the privileged agent's.
+prints per task the end-of-window table, each agent's gain over zero-shot and the reward-free
+recovery: its gain as a fraction of the privileged agent's (undefined where the failure barely
+hurts, so the privileged agent has little to gain). ``--report`` runs nothing and reports the
+parts already finished.
 """
 
 from __future__ import annotations
@@ -119,29 +121,47 @@ def cached(path: pathlib.Path, make: Callable[[], dict]) -> dict:
     return result
 
 
-def recovery(final: dict[str, np.ndarray], method: str) -> np.ndarray:
-    """Per seed, the gain of ``method`` over zero-shot as a fraction of the privileged agent's gain."""
-    gain = final["privileged"] - final["zero-shot"]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return (final[method] - final["zero-shot"]) / gain
+#: Below this gain of the privileged agent over zero-shot (task progress) the failure has barely
+#: hurt, and a recovery fraction would divide noise by noise: it is left undefined (NaN).
+MIN_GAIN = 0.05
+
+
+def recovery(final: dict[str, dict[int, float]], method: str) -> dict[int, float]:
+    """Per seed that all three agents finished, the gain of ``method`` over zero-shot as a fraction
+    of the privileged agent's gain (NaN where that gain is under ``MIN_GAIN``)."""
+    seeds = sorted(final[method].keys() & final["zero-shot"].keys() & final["privileged"].keys())
+    fractions = {}
+    for s in seeds:
+        gain = final["privileged"][s] - final["zero-shot"][s]
+        fractions[s] = (final[method][s] - final["zero-shot"][s]) / gain if gain >= MIN_GAIN else float("nan")
+    return fractions
 
 
 def summarize(task: str, results: dict[str, dict[int, dict]]) -> list[str]:
-    """Markdown lines: each agent's end-of-window progress (mean +- std over seeds) and the recovery."""
-    final = {agent: np.array([np.mean(r["final"]) for _, r in sorted(by_seed.items())])
+    """Markdown lines: each agent's end-of-window progress (mean +- std over its seeds) and the
+    reward-free recovery."""
+    final = {agent: {seed: float(np.mean(r["final"])) for seed, r in sorted(by_seed.items())}
              for agent, by_seed in results.items()}
-    seeds = len(next(iter(results.values())))
-    lines = [f"{task} ({DEGRADATIONS[task]}), {seeds} seed(s), end of the window:", "",
-             "| agent | progress | per seed |", "|---|---:|---|"]
-    for agent, values in final.items():
+    lines = [f"{task} ({DEGRADATIONS[task]}), end of the window:", "",
+             "| agent | seeds | progress | per seed |", "|---|---:|---:|---|"]
+    for agent, by_seed in final.items():
+        values = np.array(list(by_seed.values()))
         per_seed = " / ".join(f"{v:.3f}" for v in values)
-        lines.append(f"| {LABELS[agent]} | {values.mean():.3f} +- {values.std():.3f} | {per_seed} |")
+        lines.append(f"| {LABELS[agent]} | {len(values)} | {values.mean():.3f} +- {values.std():.3f} | {per_seed} |")
+    if "zero-shot" in final:
+        lines.append("")
+        for agent in [a for a in final if a not in ("nominal", "zero-shot")]:
+            gains = np.array([v - final["zero-shot"][s] for s, v in final[agent].items() if s in final["zero-shot"]])
+            lines.append(f"gain of {LABELS[agent]} over zero-shot: {gains.mean():+.3f} +- {gains.std():.3f}")
     if {"zero-shot", "privileged"} <= final.keys():
         for method in ("reward-free", "reward-free-anchored"):
             if method in final:
                 r = recovery(final, method)
-                lines.append(f"\nrecovery of {LABELS[method]}: {np.nanmean(r):.2f} +- {np.nanstd(r):.2f} of the "
-                             f"privileged gain (per seed {' / '.join(f'{v:.2f}' for v in r)})")
+                per_seed = " / ".join(f"{v:.2f}" for v in r.values())
+                mean = (f"{np.nanmean(list(r.values())):.2f} of the privileged gain"
+                        if np.isfinite(list(r.values())).any() else "undefined")
+                lines.append(f"recovery of {LABELS[method]}: {mean} (per seed {per_seed}; undefined where the "
+                             f"privileged gain is under {MIN_GAIN})")
     return lines
 
 
@@ -158,10 +178,9 @@ def plot(task: str, results: dict[str, dict[int, dict]], minutes: float, path: p
         values = np.array([r["progress"] for r in by_seed.values()], dtype=float)
         mean, std = np.nanmean(values, axis=0), np.nanstd(values, axis=0)
         style = ":" if agent == "from-scratch" else "-"
-        ax.plot(times, mean, style, color=COLORS[agent], label=LABELS[agent], lw=2)
+        ax.plot(times, mean, style, color=COLORS[agent], label=f"{LABELS[agent]}, {len(values)} seed(s)", lw=2)
         ax.fill_between(times, mean - std, mean + std, color=COLORS[agent], alpha=0.15, lw=0)
-    seeds = len(next(iter(results.values())))
-    ax.set(title=f"{task} ({DEGRADATIONS[task]}), {seeds} seed(s)", xlabel="interaction time after the failure [min]",
+    ax.set(title=f"{task} ({DEGRADATIONS[task]})", xlabel="interaction time after the failure [min]",
            ylabel="episode progress while adapting", xlim=(0, minutes), ylim=(0, 1))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="best")
@@ -200,6 +219,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--episodes", type=int, default=10, help="deterministic episodes of each end-of-window score")
     parser.add_argument("--device", default="auto", help="torch device of the agents: auto, cpu, cuda")
     parser.add_argument("--out", type=pathlib.Path, help="output folder (default: reproduce_<preset>)")
+    parser.add_argument("--report", action="store_true",
+                        help="run nothing: tables, CSVs and plots of the parts already finished in --out")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes {args.episodes} must be >= 1")
@@ -212,7 +233,7 @@ def main(argv: list[str] | None = None) -> None:
     results: dict[str, dict[str, dict[int, dict]]] = {}
     for task in tasks:
         checkpoint = folder / f"{task}.zip"
-        if not checkpoint.exists():
+        if not checkpoint.exists() and not args.report:
             print(f"pre-training {task} -> {checkpoint}", flush=True)
             folder.mkdir(parents=True, exist_ok=True)
             pretrain(protocol, task, protocol.pretrain_steps, protocol.pretrain_envs, 0,
@@ -221,6 +242,8 @@ def main(argv: list[str] | None = None) -> None:
         for seed in seeds:
             for agent in ["nominal", *args.agents]:
                 part = out / "parts" / f"{task}_{agent}_seed{seed}.json"
+                if args.report and not part.exists():
+                    continue
                 make = (partial(nominal_scores, checkpoint, task, seed, args.device, args.episodes)
                         if agent == "nominal" else
                         partial(run_agent, protocol, task, checkpoint, seed, agent, args.device, args.episodes))
@@ -228,6 +251,8 @@ def main(argv: list[str] | None = None) -> None:
                 by_agent.setdefault(agent, {})[seed] = result
                 print(f"  {task} seed {seed} {agent:<21} end of window {np.mean(result['final']):.3f}"
                       f"  ({result['wall_s']:.0f} s)", flush=True)
+        if not by_agent:
+            continue
         plot(task, by_agent, protocol.minutes, out / f"progress_{task}.png")
         print("\n".join(summarize(task, by_agent)) + "\n", flush=True)
     write_csvs(out, results)

@@ -240,8 +240,12 @@ def test_reproduce_paper_keeps_finished_parts_and_scores_recovery(tmp_path, monk
     first = reproduce.cached(part, make)
     assert reproduce.cached(part, make) == first and len(calls) == 1, "a finished part must not run again"
 
-    final = {"zero-shot": np.array([0.2, 0.4]), "privileged": np.array([0.6, 0.8]), "reward-free": np.array([0.4, 0.4])}
-    np.testing.assert_allclose(reproduce.recovery(final, "reward-free"), [0.5, 0.0])
-    results = {agent: {s: {"final": [v]} for s, v in enumerate(values)} for agent, values in final.items()}
+    final = {"zero-shot": {0: 0.2, 1: 0.4, 2: 0.3, 3: 0.5}, "privileged": {0: 0.6, 1: 0.8, 3: 0.52},
+             "reward-free": {0: 0.4, 1: 0.4, 3: 0.3}}
+    fractions = reproduce.recovery(final, "reward-free")  # seed 2 unfinished; on seed 3 the failure barely hurts
+    assert fractions.keys() == {0, 1, 3} and fractions[0] == pytest.approx(0.5) and fractions[1] == pytest.approx(0.0)
+    assert np.isnan(fractions[3])
+    results = {agent: {s: {"final": [v]} for s, v in by_seed.items()} for agent, by_seed in final.items()}
     lines = "\n".join(reproduce.summarize("OrbitalNavigation-v0", results))
-    assert "0.25 +- 0.25 of the privileged gain" in lines and "| zero-shot | 0.300 +- 0.100 |" in lines
+    assert "recovery of reward-free, \"dynamics\" (paper): 0.25 of the privileged gain" in lines
+    assert "| zero-shot | 4 | 0.350 +- 0.112 |" in lines
