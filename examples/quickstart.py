@@ -5,10 +5,11 @@
     python examples/quickstart.py --task PointReach --from-scratch   # pre-train the toy first (~5 min)
 
 Scores the pre-trained agent on the nominal and on the broken robot (for orbital navigation the
-thrusters 0-2 fail; for the toy its motor is reversed), adapts it reward-free (only the sequence
-model and dynamics prior learn, from the KL of new transitions; the actor-critic retrains in
-imagination on the frozen reward head), scores it again, prints a table and saves a plot of
-progress against interaction time. The window is short (``QUICK_MINUTES``) so that the whole
+thrusters 0-2 fail; for the toy its motor is reversed), adapts it reward-free with the protocol's
+freeze (both protocols use ``"anchored"``: only the sequence model and dynamics prior learn, from
+the KL of new transitions plus their reconstruction through the frozen decoder; the actor-critic
+retrains in imagination on the frozen reward head), scores it again, prints a table and saves a
+plot of progress against interaction time. The window is short (``QUICK_MINUTES``) so that the whole
 run takes a few minutes on a 2-core CPU; ``examples/reproduce_paper.py`` runs the full protocol.
 """
 
