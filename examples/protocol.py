@@ -68,10 +68,11 @@ QUICK = Protocol(
 #: one core, where the paper's 60 min at 2048 make two per step); the world model at 3e-5, a tenth
 #: of the pre-training rate as in the paper (4e-6 against 4e-5), the actor-critic at its own; noise
 #: 0.02 as in the paper. A shorter window cannot show the paper's late decay (after 30-40 min).
-#: Reward-free adaptation uses our ``anchored`` freeze: on the shipped orbital agent the paper's
-#: ``dynamics`` (KL only) took progress from 0.73 to 0.45 in the window (three seeds) and made the
-#: world model's predictions worse, where ``anchored`` kept the agent's level (README, "The
-#: paper's comparison on the CPU"); ``reproduce_paper.py`` runs both.
+#: Reward-free adaptation uses our ``anchored`` freeze: on the shipped orbital agent (which the
+#: failure barely hurts) the paper's ``dynamics`` (KL only) took progress from 0.73 to 0.45 in the
+#: window and made the world model's predictions worse; ``anchored`` lost less (0.61, above
+#: ``dynamics`` on each of three seeds) and improved the predictions (README, "The paper's
+#: comparison on OrbitalNavigation-v0"); ``reproduce_paper.py`` runs both.
 CPU = Protocol(
     tasks=("OrbitalNavigation-v0", "PlanetaryTraversal-v0", "Screwdriving-v0"),
     model=dict(size="size1m", batch_size=8, batch_length=32, train_ratio=16.0, learning_rate=3e-4,
