@@ -273,9 +273,9 @@ class DataParallelDreamerV3(DreamerV3):
         super()._run_loop(total_timesteps, callback, log_interval, replay, updater, train_ratio * self._world,
                           *args, **kwargs)
 
-    def _collect_step(self, env, replay, action_noise=0.0, store_reward=True):
+    def _collect_step(self, env, replay, action_noise=0.0, store_reward=True, demonstrator=None):
         """One step of this rank's worlds; ``num_timesteps`` also counts the other ranks' steps."""
-        out = super()._collect_step(env, replay, action_noise, store_reward)
+        out = super()._collect_step(env, replay, action_noise, store_reward, demonstrator)
         self.num_timesteps += (self._world - 1) * env.num_envs
         return out
 

@@ -7,6 +7,7 @@ import io
 import pathlib
 import time
 import warnings
+from collections.abc import Callable
 from typing import Any, TypeVar
 
 import numpy as np
@@ -28,11 +29,17 @@ from sb3_dreamer.validation import (
     check_capacity,
     check_learn_arguments,
     check_model_arguments,
+    check_real,
     make_config,
 )
 from sb3_dreamer.world_model import Latent
 
 SelfDreamerV3 = TypeVar("SelfDreamerV3", bound="DreamerV3")
+
+#: ``demonstrator(observations, episode_starts) -> actions``: a controller that acts in every env
+#: in the agent's place (env action space, one row per env); ``episode_starts`` flags the envs
+#: whose observation starts an episode, so a stateful controller can reset them.
+Demonstrator = Callable[[Any, np.ndarray], np.ndarray]
 
 #: Marks a file written by :meth:`DreamerV3.save_replay_buffer` (bump when its layout changes).
 REPLAY_FORMAT = "sb3_dreamer.replay/2"
@@ -204,12 +211,22 @@ class DreamerV3(BaseAlgorithm):
         return self.policy.predict(observation, state, episode_start, deterministic)
 
     def _collect_step(self, env: VecEnv, replay: SequenceReplay, action_noise: float = 0.0,
-                      store_reward: bool = True) -> tuple[np.ndarray, np.ndarray, list[dict]]:
-        """Act in every env once, store the transition(s) and advance the recurrent state."""
+                      store_reward: bool = True, demonstrator: Demonstrator | None = None,
+                      ) -> tuple[np.ndarray, np.ndarray, list[dict]]:
+        """Act in every env once (the actor, or ``demonstrator`` in its place), store the
+        transition(s) and advance the recurrent state."""
         policy = self.policy
         obs = policy.obs_as_tensors(self._last_obs)
         is_first = torch.as_tensor(self._last_episode_starts, device=self.device)
-        action, self._latent = policy.act(obs, self._latent, self._prev_action, is_first)
+        if demonstrator is None:
+            action, self._latent = policy.act(obs, self._latent, self._prev_action, is_first)
+        else:
+            with torch.no_grad():
+                self._latent = policy.observe(obs, self._latent, self._prev_action, is_first)
+            shown = policy.from_env_action(demonstrator(self._last_obs, np.asarray(self._last_episode_starts)))
+            if len(shown) != env.num_envs:
+                raise ValueError(f"the demonstrator returned {len(shown)} actions for {env.num_envs} envs")
+            action = torch.as_tensor(shown, device=self.device)
         if action_noise > 0.0 and not policy.discrete:
             action = (action + action_noise * torch.randn_like(action)).clamp(-1.0, 1.0)
         record = dict(obs, action=action, is_first=is_first, is_last=torch.zeros_like(is_first),
@@ -300,8 +317,10 @@ class DreamerV3(BaseAlgorithm):
         action_noise: float = 0.0,
         store_reward: bool = True,
         learning_starts: int | None = None,
+        demonstrator: Demonstrator | None = None,
     ) -> None:
-        """Collect and train in SB3's callback order until ``total_timesteps``.
+        """Collect (with ``demonstrator`` acting, if given) and train in SB3's callback order until
+        ``total_timesteps``.
 
         Training starts after ``learning_starts`` env steps (the model's own by default) and as
         soon as the replay holds one full sequence.
@@ -313,7 +332,7 @@ class DreamerV3(BaseAlgorithm):
         episodes_at_dump = self._episode_num
         while self.num_timesteps < total_timesteps:
             callback.on_rollout_start()
-            rewards, dones, infos = self._collect_step(self.env, replay, action_noise, store_reward)
+            rewards, dones, infos = self._collect_step(self.env, replay, action_noise, store_reward, demonstrator)
             self.num_timesteps += self.env.num_envs
             callback.update_locals(locals())
             if not callback.on_step():
@@ -349,6 +368,40 @@ class DreamerV3(BaseAlgorithm):
         if reset_num_timesteps or self._last_obs is None:
             self._reset_acting_state(self.n_envs)
         self._run_loop(total_timesteps, callback, log_interval, self.replay_buffer, self._updater, self.train_ratio)
+        return self
+
+    def learn_from_demonstrations(
+        self: SelfDreamerV3,
+        demonstrator: Demonstrator,
+        total_timesteps: int,
+        action_noise: float = 0.0,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "DreamerV3",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfDreamerV3:
+        """``learn``, with ``demonstrator`` (a scripted controller, teleoperation) acting instead of
+        the actor: its transitions fill the replay and everything trains on them at ``train_ratio``.
+
+        The replay keeps them beside the agent's own data in a later ``learn``, so the world model
+        and the critic know the states a competent policy reaches before the actor can reach them.
+        ``action_noise`` (std, in the normalised [-1, 1] action space) widens what is shown.
+        """
+        if not callable(demonstrator):
+            raise TypeError(f"demonstrator must be callable (observations, episode_starts) -> actions, "
+                            f"got {demonstrator!r}")
+        if not isinstance(self.action_space, spaces.Box):
+            raise TypeError(f"learn_from_demonstrations needs a Box action space, got {self.action_space}")
+        check_real("action_noise", action_noise, 0.0)
+        total_timesteps = check_learn_arguments(total_timesteps, log_interval, tb_log_name)
+        total_timesteps, callback = self._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        if reset_num_timesteps or self._last_obs is None:
+            self._reset_acting_state(self.n_envs)
+        self._run_loop(total_timesteps, callback, log_interval, self.replay_buffer, self._updater, self.train_ratio,
+                       action_noise=action_noise, demonstrator=demonstrator)
         return self
 
     # ----- adaptation --------------------------------------------------------------------------

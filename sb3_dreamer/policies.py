@@ -199,6 +199,8 @@ class DreamerPolicy(BasePolicy):
         if not np.isfinite(action).all():
             raise ValueError("action contains NaN or inf")
         low, high = self.action_space.low, self.action_space.high
+        if (action < low).any() or (action > high).any():
+            raise ValueError(f"action out of the action space [{low}, {high}]: {action}")
         return (2.0 * (action - low) / (high - low) - 1.0).astype(np.float32)
 
     def predict(  # type: ignore[override]

@@ -1,0 +1,83 @@
+"""``DreamerV3.learn_from_demonstrations``: a controller acts in the agent's place, its transitions
+fill the replay in the agent's normalised action space, and training runs on them as it would on
+the agent's own."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from sb3_dreamer import DreamerV3
+from tests.conftest import TEST_KWARGS
+from tests.toy_envs import PointReach
+
+ACTION_LIMIT = 2.0
+"""The env's action bound; the agent's actions are normalised to [-1, 1]."""
+
+
+class Reacher:
+    """A proportional controller to the target, in the env's [-2, 2] actions; records what it saw and did."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def __call__(self, obs: np.ndarray, episode_starts: np.ndarray) -> np.ndarray:
+        actions = np.clip(2.0 * (obs[:, 1:2] - obs[:, 0:1]), -ACTION_LIMIT, ACTION_LIMIT).astype(np.float32)
+        self.calls.append((obs.copy(), episode_starts.copy(), actions))
+        return actions
+
+
+def make_env(n_envs: int = 2) -> DummyVecEnv:
+    return DummyVecEnv([lambda: gym.wrappers.RescaleAction(PointReach(), -ACTION_LIMIT, ACTION_LIMIT)] * n_envs)
+
+
+def test_demonstrations_fill_the_replay_with_the_controllers_actions_and_train():
+    env = make_env()
+    model = DreamerV3("MlpPolicy", env, seed=0, **TEST_KWARGS)
+    reacher = Reacher()
+    model.learn_from_demonstrations(reacher, 200)
+
+    assert model.num_timesteps == 200 and len(reacher.calls) == 100
+    assert model._n_updates > 0
+    assert reacher.calls[0][1].all() and not reacher.calls[1][1].any()  # episode starts reach the controller
+    replay = model.replay_buffer
+    for stream in range(env.num_envs):
+        written = int(replay.written[stream])
+        steps = ~replay.data["is_last"][stream, :written].cpu().numpy()
+        stored = replay.data["action"][stream, :written][steps].cpu().numpy()
+        shown = np.stack([actions[stream] for _, _, actions in reacher.calls])
+        np.testing.assert_allclose(stored, shown / ACTION_LIMIT, atol=1e-6)  # normalised, in order
+
+    updates = model._n_updates
+    model.learn(100, reset_num_timesteps=False)  # the actor takes over on the same replay
+    assert model.num_timesteps == 300 and model._n_updates > updates and len(reacher.calls) == 100
+
+
+def test_action_noise_widens_the_demonstrations():
+    model = DreamerV3("MlpPolicy", make_env(), seed=0, **TEST_KWARGS)
+    reacher = Reacher()
+    model.learn_from_demonstrations(reacher, 40, action_noise=0.1)
+    stored = model.replay_buffer.data["action"][0, :20].cpu().numpy()
+    shown = np.stack([actions[0] for _, _, actions in reacher.calls])
+    error = stored - shown / ACTION_LIMIT
+    assert 0.05 < error.std() < 0.2 and np.abs(stored).max() <= 1.0
+
+
+@pytest.mark.parametrize("demonstrator, error, match", [
+    (lambda obs, starts: np.zeros((1, 1), np.float32), ValueError, "returned 1 actions for 2 envs"),
+    (lambda obs, starts: np.full((2, 1), 3.0, np.float32), ValueError, "out of"),
+    (lambda obs, starts: np.full((2, 1), np.nan, np.float32), ValueError, "NaN"),
+    ("not a controller", TypeError, "must be callable"),
+])
+def test_bad_demonstrators_are_refused(demonstrator, error, match):
+    model = DreamerV3("MlpPolicy", make_env(), seed=0, **TEST_KWARGS)
+    with pytest.raises(error, match=match):
+        model.learn_from_demonstrations(demonstrator, 10)
+
+
+def test_negative_action_noise_is_refused():
+    model = DreamerV3("MlpPolicy", make_env(), seed=0, **TEST_KWARGS)
+    with pytest.raises(ValueError, match="action_noise"):
+        model.learn_from_demonstrations(Reacher(), 10, action_noise=-0.1)
