@@ -35,7 +35,7 @@ from gymnasium import spaces
 from protocol import PROTOCOLS, Protocol, select_protocol
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
-from tasks import DEGRADATIONS, make_env
+from tasks import DEGRADATIONS, TASK_OPTIONS, make_env
 
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.checkpoint import CheckpointEvery, RunFolder
@@ -78,7 +78,9 @@ def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int
     continues from ``run``'s newest complete checkpoint, if there is one, up to ``steps``.
     ``callbacks`` (e.g. a :class:`~curves.LearningCurve`) run after the checkpoint callback. With
     ``init`` (a saved model, e.g. a shipped agent) a fresh run starts from that model and its
-    counters instead of a new one, and trains on up to ``steps``.
+    counters instead of a new one, and trains on up to ``steps``. A new run's first
+    ``protocol.demonstrations[task]`` steps are the task's scripted controller acting
+    (``DreamerV3.learn_from_demonstrations``).
     """
     context = init_distributed(device)
     if num_envs % context.world_size:
@@ -87,7 +89,9 @@ def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int
         raise ValueError("checkpoints and resuming need a run folder (run=RunFolder(...))")
     env = make_env(task, broken=broken, num_envs=num_envs // context.world_size, seed=seed + context.rank,
                    device=context.device)
-    settings = {"task": task, "envs": num_envs, "seed": seed, "broken": broken}
+    demo_steps = 0 if init is not None else protocol.demonstrations.get(task, 0)
+    settings = {"task": task, "envs": num_envs, "seed": seed, "broken": broken,
+                "options": TASK_OPTIONS.get(task, {}), "demonstrations": demo_steps}
     model = resume(run, env, context, settings, tensorboard_log) if resume_run else None
     resumed = model is not None
     if not resumed:
@@ -98,11 +102,17 @@ def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int
             model = DataParallelDreamerV3.load(init, env=env, device=context.device, tensorboard_log=tensorboard_log)
         else:
             model = DataParallelDreamerV3(policy_for(env.observation_space), env, seed=seed, device=context.device,
-                                          tensorboard_log=tensorboard_log, **protocol.model)
+                                          tensorboard_log=tensorboard_log, **protocol.model_for(task))
     callback = list(callbacks or [])
     if checkpoint_every:
         callback.insert(0, CheckpointEvery(run, checkpoint_every, replay=checkpoint_replay, metadata=settings))
-    model.learn(max(steps - model.num_timesteps, 0), callback=callback, reset_num_timesteps=not resumed and init is None,
+    fresh = not resumed and init is None
+    if model.num_timesteps < min(demo_steps, steps):
+        model.learn_from_demonstrations(task_baselines.demonstrator(task), min(demo_steps, steps) - model.num_timesteps,
+                                        action_noise=protocol.demonstration_noise.get(task, 0.0), callback=callback,
+                                        reset_num_timesteps=fresh, progress_bar=progress_bar)
+        fresh = False
+    model.learn(max(steps - model.num_timesteps, 0), callback=callback, reset_num_timesteps=fresh,
                 progress_bar=progress_bar)
     return model
 

@@ -3,7 +3,7 @@ hours) and ``paper`` (the paper's protocol, GPUs)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 
@@ -25,6 +25,15 @@ class Protocol:
     action_noise: float = 0.02
     seeds: tuple[int, ...] = (0, 1, 2)
     curve_points: int = 12
+    task_config: dict[str, dict] = field(default_factory=dict)
+    demonstrations: dict[str, int] = field(default_factory=dict)
+    demonstration_noise: dict[str, float] = field(default_factory=dict)
+
+    def model_for(self, task: str) -> dict:
+        """The model's keyword arguments for ``task``: ``model`` with ``task_config[task]`` over its config."""
+        model = dict(self.model)
+        model["config"] = {**model.get("config", {}), **self.task_config.get(task, {})}
+        return model
 
 
 #: Ours, for a laptop CPU: the toy ``PointReach`` with its motor reversed, pre-trained on its
@@ -68,6 +77,20 @@ QUICK = Protocol(
 #: one core, where the paper's 60 min at 2048 make two per step); the world model at 3e-5, a tenth
 #: of the pre-training rate as in the paper (4e-6 against 4e-5), the actor-critic at its own; noise
 #: 0.02 as in the paper. A shorter window cannot show the paper's late decay (after 30-40 min).
+#: Traversal and screwdriving, two more departures (``task_config``, ``demonstrations``):
+#:   - the actor's std bounded to [0.05, 0.15] (traversal) and [0.01, 0.05] (screwdriving) instead
+#:     of [0.1, 0.4]: exploration noise forfeits both rewards. Gaussian noise on the scripted
+#:     rover's actions takes its reward from 0.87 a step to 0.61 at std 0.2 and 0.31 at 0.36 (a
+#:     parked rover earns 0.64), and std 0.005 already stops the scripted screwdriver, whose tip
+#:     must stay inside a 0.5 mm alignment window (``task_baselines.py --returns --action-noise``).
+#:   - the first 48 K env steps are the scripted controller's (``examples/task_baselines.py``;
+#:     traversal's with noise 0.05, which costs it nothing at 6.25 Hz), trained on at the usual
+#:     ratio: the replay then holds
+#:     states a competent policy reaches, which an agent exploring from scratch reached in neither
+#:     task within 260 K steps (traversal parks: SRB's reward pays a parked rover 73% of the
+#:     scripted return; screwdriving earns nothing until the tip is inside a socket 1 mm wide).
+#:     The actor is never trained to copy them: it learns in imagination as usual, from replay
+#:     states that include theirs. The cost: the agent is not learned from scratch, as the paper's.
 #: Reward-free adaptation uses our ``anchored`` freeze: on the shipped orbital agent (which the
 #: failure barely hurts) the paper's ``dynamics`` (KL only) took progress from 0.73 to 0.45 in the
 #: window and made the world model's predictions worse; ``anchored`` lost less (0.61, above
@@ -84,6 +107,12 @@ CPU = Protocol(
     world_model_lr=3e-5,
     freeze="anchored",
     seeds=(0, 1, 2),
+    task_config={
+        "PlanetaryTraversal-v0": {"actor_min_std": 0.05, "actor_max_std": 0.15},
+        "Screwdriving-v0": {"actor_min_std": 0.01, "actor_max_std": 0.05},
+    },
+    demonstrations={"PlanetaryTraversal-v0": 48_000, "Screwdriving-v0": 48_000},
+    demonstration_noise={"PlanetaryTraversal-v0": 0.05},
 )
 
 #: The paper: size1m, 20 M pre-training steps at ratio 32 on 512 randomised worlds; 60 minutes

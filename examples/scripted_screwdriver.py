@@ -79,12 +79,18 @@ class ScriptedScrewdriver:
         self.max_step = max_step
         self.target_rot = np.diag([1.0, -1.0, -1.0])  # tool z straight down, like the socket frame
 
-    def reset(self, obs: dict[str, np.ndarray]) -> None:
-        """Start from the TCP pose observed after a reset."""
+    def reset(self, obs: dict[str, np.ndarray], worlds: np.ndarray | None = None) -> None:
+        """Start from the TCP pose observed after a reset, in every world or in the ``worlds`` flagged."""
         proprio = obs["proprio"]
-        self.cmd_pos = proprio[:, 0:3].astype(np.float64).copy()
-        self.cmd_rot = rot6d_to_matrix(proprio[:, 3:9].astype(np.float64))
-        self.descending = np.zeros(len(proprio), dtype=bool)
+        if worlds is None:
+            self.cmd_pos = proprio[:, 0:3].astype(np.float64).copy()
+            self.cmd_rot = rot6d_to_matrix(proprio[:, 3:9].astype(np.float64))
+            self.descending = np.zeros(len(proprio), dtype=bool)
+            return
+        rows = np.flatnonzero(worlds)
+        self.cmd_pos[rows] = proprio[rows, 0:3]
+        self.cmd_rot[rows] = rot6d_to_matrix(proprio[rows, 3:9].astype(np.float64))
+        self.descending[rows] = False
 
     def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """Actions (N, 7) for observations ``obs``."""

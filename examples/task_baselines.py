@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from newton_tasks import get_task_class, make_vec_env
+from sb3_dreamer.dreamer import Demonstrator
 from sb3_dreamer.evaluation import evaluate_progress
 from scripted_rover import ScriptedRover
 from scripted_screwdriver import ScriptedScrewdriver
@@ -69,6 +70,38 @@ def scripted_policy(task_id: str) -> Policy:
         return Policy(ScriptedRover())
     controller = ScriptedScrewdriver()
     return Policy(controller, on_reset=controller.reset)
+
+
+def noisy_policy(policy: Policy, std: float, seed: int) -> Policy:
+    """``policy`` with N(0, ``std``) added to its actions, clipped to the [-1, 1] action box: what
+    an agent's exploration noise does to a controller."""
+    rng = np.random.default_rng(seed)
+
+    def act(obs: dict[str, np.ndarray]) -> np.ndarray:
+        actions = policy.act(obs)
+        return np.clip(actions + rng.normal(0.0, std, actions.shape), -1.0, 1.0).astype(np.float32)
+
+    return Policy(act, policy.on_reset)
+
+
+def demonstrator(task_id: str) -> Demonstrator:
+    """The scripted controller of ``task_id`` as a ``DreamerV3.learn_from_demonstrations``
+    demonstrator: the screwdriver's per-world state restarts with each world's episode."""
+    if task_id not in TASKS:
+        raise ValueError(f"no scripted controller for {task_id!r}; the Newton tasks have one: {sorted(TASKS)}")
+    if task_id != "Screwdriving-v0":
+        controller = scripted_policy(task_id).act
+        return lambda obs, episode_starts: controller(obs)
+    screwdriver = ScriptedScrewdriver()
+
+    def act(obs: dict[str, np.ndarray], episode_starts: np.ndarray) -> np.ndarray:
+        if episode_starts.all():
+            screwdriver.reset(obs)
+        elif episode_starts.any():
+            screwdriver.reset(obs, episode_starts)
+        return screwdriver(obs)
+
+    return act
 
 
 TASKS: dict[str, dict[str, Any]] = {
@@ -116,13 +149,15 @@ def reference_scores(task_id: str, worlds: int, seed: int, names: tuple[str, ...
     return {name: score(task_id, *policies[name], worlds, seed, overrides) for name in names}
 
 
-def reference_returns(task_id: str, worlds: int, seed: int) -> dict[str, np.ndarray]:
+def reference_returns(task_id: str, worlds: int, seed: int, noise: tuple[float, ...] = ()) -> dict[str, np.ndarray]:
     """Full-episode returns of the zero, random and scripted policies on the same seeded worlds:
-    what the reward, rather than progress, makes of each."""
+    what the reward, rather than progress, makes of each; ``noise`` adds the scripted controller
+    with Gaussian noise of each std on its actions."""
     spec = TASKS[task_id]
     action_dim = get_task_class(task_id).action_dim
     policies = {"zero": zero_policy(action_dim), "random": random_policy(action_dim, seed),
                 "scripted": scripted_policy(task_id)}
+    policies.update({f"scripted+{std:g}": noisy_policy(scripted_policy(task_id), std, seed) for std in noise})
     return {name: episode_returns(task_id, policy, worlds, seed, dict(spec.get("overrides", {})))
             for name, policy in policies.items()}
 
@@ -146,12 +181,14 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--returns", action="store_true",
                         help="print full-episode returns of zero, random and scripted action instead")
+    parser.add_argument("--action-noise", type=float, nargs="*", default=[], metavar="STD",
+                        help="with --returns: also the scripted controller with Gaussian action noise of each std")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     if args.returns:
         for task_id in args.tasks:
-            for name, returns in reference_returns(task_id, args.worlds, args.seed).items():
-                print(f"{task_id} {name:<8} return {returns.mean():10.3f} +- {returns.std():.3f}", flush=True)
+            for name, returns in reference_returns(task_id, args.worlds, args.seed, tuple(args.action_noise)).items():
+                print(f"{task_id} {name:<14} return {returns.mean():10.3f} +- {returns.std():.3f}", flush=True)
         return
     results: dict[str, dict[str, float]] = {}
     for task_id in args.tasks:

@@ -74,11 +74,28 @@ DEGRADATIONS = {
 }
 
 
+#: Task name -> the options (``make_vec_env`` config fields) every env of the examples runs with.
+#: Traversal and screwdriving act at 6.25 Hz (decimation 8, 750 steps) and 10 Hz (decimation 50,
+#: 150 steps) instead of 25 and 50 Hz, episodes as long in seconds: DreamerV3's usual action
+#: repeat. At the tasks' own rates the 15-step imagination horizon spans 0.6 s and 0.3 s, too
+#: short to see a turn off the line or a descent into the socket (a 240 K-step traversal run at
+#: 25 Hz never corrected its heading). Traversal also observes its joints (``proprio="joints"``,
+#: as the scripted controller does): its steering and suspension actions move relative targets,
+#: so with SRB's IMU alone the angles commanded so far are hidden state (a 220 K-step run at
+#: 6.25 Hz with the IMU alone drove constant actions and turned off its line within 40 s). The
+#: cost: a seized wheel shows in the joint readings, so the failure is easier to see than with
+#: the paper's observations.
+TASK_OPTIONS: dict[str, dict] = {
+    "PlanetaryTraversal-v0": {"decimation": 8, "episode_steps": 750, "proprio": "joints"},
+    "Screwdriving-v0": {"decimation": 50, "episode_steps": 150},
+}
+
 #: Task name -> the factor the agents' rewards are multiplied by. Screwdriving-v0 divides its
-#: reward by SRB's normaliser times the 750-step episode, so a good step earns about 1e-3: below
-#: what the reward head's two-hot bins (nearest to zero: +-0.17) resolve. Multiplying by the
-#: episode length gives per-step rewards of order one, as the other tasks have.
-REWARD_SCALES = {"Screwdriving-v0": 750.0}
+#: reward by SRB's normaliser times the episode length, so a step earns ~4e-5 at the start and
+#: ~5e-3 at the socket: below what the reward head's two-hot bins (nearest to zero: +-0.17)
+#: resolve. At 100 times the 150-step episode those are 0.6 and 70 a step (at the episode length
+#: alone, x750 at 50 Hz and x150 at 10 Hz, runs of 75 K and 40 K steps scored below zero action).
+REWARD_SCALES = {"Screwdriving-v0": 15_000.0}
 
 
 class ScaledReward(VecEnvWrapper):
@@ -101,8 +118,8 @@ class ScaledReward(VecEnvWrapper):
 
 def make_env(task: str, broken: bool, num_envs: int = 1, seed: int | None = None,
              randomize: bool = True, device: str | None = None) -> VecEnv:
-    """``num_envs`` worlds of ``task``, with its failure mode when ``broken``, rewards scaled by
-    ``REWARD_SCALES``.
+    """``num_envs`` worlds of ``task`` with its ``TASK_OPTIONS``, its failure mode when ``broken``,
+    rewards scaled by ``REWARD_SCALES``.
 
     Tasks are randomised (pre-training) unless ``randomize`` is False; the paper adapts on
     one nominal-physics world, so examples pass ``randomize=False`` with ``broken=True``.
@@ -117,5 +134,5 @@ def make_env(task: str, broken: bool, num_envs: int = 1, seed: int | None = None
     from newton_tasks import make_vec_env
 
     env = make_vec_env(task, num_envs=num_envs, device=device, seed=seed, randomize=randomize,
-                       degradation=DEGRADATIONS[task] if broken else None)
+                       degradation=DEGRADATIONS[task] if broken else None, **TASK_OPTIONS.get(task, {}))
     return ScaledReward(env, REWARD_SCALES[task]) if task in REWARD_SCALES else env

@@ -18,6 +18,7 @@ from tests.test_adaptation import PoisonedRewards
 EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
 sys.path.insert(0, str(EXAMPLES))
 from task_baselines import TASKS, reference_scores  # noqa: E402
+from tasks import make_env  # noqa: E402
 
 from newton_tasks import make_vec_env  # noqa: E402
 
@@ -27,7 +28,7 @@ SHIPPED = [task for task in TASKS if (EXAMPLES / "checkpoints" / f"{task}.zip").
 
 @pytest.mark.parametrize("task", SHIPPED)
 def test_shipped_agent_beats_zero_action_on_the_nominal_robot(task):
-    env = make_vec_env(task, num_envs=WORLDS, device="cpu", seed=SEED)
+    env = make_env(task, broken=False, num_envs=WORLDS, seed=SEED, device="cpu")  # the examples' task options
     model = DreamerV3.load(EXAMPLES / "checkpoints" / f"{task}.zip", env=env, device="cpu")  # checks the spaces
     assert model.observation_space == env.observation_space and model.action_space == env.action_space
     agent = float(np.mean(evaluate_progress(model, env, n_episodes=WORLDS, deterministic=True)))

@@ -1,0 +1,103 @@
+"""The examples' ``cpu`` protocol on the Newton tasks: per-task model settings, the env options
+every example runs with, and the scripted demonstrators that start traversal and screwdriving."""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import sys
+
+import numpy as np
+import pytest
+
+EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
+sys.path.insert(0, str(EXAMPLES))
+from protocol import CPU  # noqa: E402
+from scripted_screwdriver import ScriptedScrewdriver  # noqa: E402
+from task_baselines import demonstrator, noisy_policy, zero_policy  # noqa: E402
+from tasks import TASK_OPTIONS, make_env  # noqa: E402
+
+
+def test_model_for_puts_the_task_config_over_the_protocols():
+    screwdriving = CPU.model_for("Screwdriving-v0")
+    assert screwdriving["config"]["actor_min_std"] == 0.01 and screwdriving["config"]["actor_max_std"] == 0.05
+    assert screwdriving["config"]["imag_last"] == CPU.model["config"]["imag_last"]
+    assert CPU.model_for("OrbitalNavigation-v0") == CPU.model  # the shipped agent's settings
+    assert CPU.model["config"]["actor_max_std"] == 0.4  # model_for copies; the protocol is untouched
+
+
+def test_every_demonstrated_task_has_a_scripted_demonstrator():
+    for task in CPU.demonstrations:
+        assert callable(demonstrator(task)) and task in CPU.tasks
+
+
+def screwdriver_obs(n: int, offset: float) -> dict[str, np.ndarray]:
+    """Observations with the TCP at ``offset`` and the socket mouth 1 cm below it, pointing down."""
+    proprio = np.zeros((n, 9), np.float32)
+    proprio[:, 0:3] = offset
+    proprio[:, 3:9] = [1.0, 0.0, 0.0, 0.0, -1.0, 0.0]
+    state = np.zeros((n, 3), np.float32)
+    state[:, 2] = -0.01
+    return {"proprio": proprio, "state": state}
+
+
+def test_screwdriver_resets_only_the_worlds_that_start_an_episode():
+    screwdriver = ScriptedScrewdriver()
+    screwdriver.reset(screwdriver_obs(3, 0.0))
+    screwdriver(screwdriver_obs(3, 0.0))
+    moved = screwdriver.cmd_pos.copy()
+    screwdriver.reset(screwdriver_obs(3, 0.5), np.array([False, True, False]))
+    np.testing.assert_allclose(screwdriver.cmd_pos[[0, 2]], moved[[0, 2]])
+    np.testing.assert_allclose(screwdriver.cmd_pos[1], 0.5)
+    assert not screwdriver.descending[1]
+
+
+def test_screwdriving_demonstrator_restarts_the_controller_with_each_episode():
+    act = demonstrator("Screwdriving-v0")
+    first = act(screwdriver_obs(2, 0.0), np.array([True, True]))
+    again = act(screwdriver_obs(2, 0.3), np.array([True, False]))  # world 0 restarts from the new TCP
+    restarted = demonstrator("Screwdriving-v0")(screwdriver_obs(2, 0.3), np.array([True, True]))
+    np.testing.assert_allclose(again[0], restarted[0])
+    assert not np.allclose(again[1], restarted[1]) and first.shape == (2, 7)
+
+
+def test_noisy_policy_adds_noise_of_the_given_std_inside_the_action_box():
+    policy = noisy_policy(zero_policy(4), std=0.1, seed=0)
+    actions = policy.act({"state": np.zeros((5000, 3), np.float32)})
+    assert abs(actions.std() - 0.1) < 0.005 and np.abs(actions).max() <= 1.0
+
+
+def test_make_env_runs_traversal_with_the_examples_options():
+    env = make_env("PlanetaryTraversal-v0", broken=False, num_envs=1, seed=0, device="cpu")
+    config = env.task.config
+    assert (config.decimation, config.episode_steps, config.proprio) == (8, 750, "joints")
+    assert env.observation_space["proprio"].shape == (30,)
+    assert TASK_OPTIONS["PlanetaryTraversal-v0"] == {"decimation": 8, "episode_steps": 750, "proprio": "joints"}
+    env.close()
+
+
+def test_pretrain_starts_with_the_scripted_demonstrations_then_lets_the_actor_act(tmp_path):
+    """The first ``demonstrations`` steps in the replay are the scripted screwdriver's (its bit
+    command is always exactly +-1), the rest the actor's; the run's settings record both."""
+    from pretrain import pretrain
+
+    from sb3_dreamer.checkpoint import RunFolder
+
+    protocol = dataclasses.replace(
+        CPU, model=dict(size="debug", batch_size=4, batch_length=16, train_ratio=16.0, compile=False,
+                        buffer_size=2_000), demonstrations={"Screwdriving-v0": 200})
+    run = RunFolder(tmp_path / "run")
+    model = pretrain(protocol, "Screwdriving-v0", steps=300, num_envs=2, seed=0, run=run, checkpoint_every=300)
+    assert model.num_timesteps == 300 and model._n_updates > 0
+    bit = model.replay_buffer.data["action"][:, :150, 6].abs().cpu().numpy()
+    assert (bit[:, :100] == 1.0).all() and not (bit[:, 100:] == 1.0).all()
+    assert run.latest().metadata == {"task": "Screwdriving-v0", "envs": 2, "seed": 0, "broken": False,
+                                     "options": TASK_OPTIONS["Screwdriving-v0"], "demonstrations": 200}
+    with pytest.raises(ValueError, match="started with"):  # a run of other settings is not resumed
+        pretrain(dataclasses.replace(protocol, demonstrations={}), "Screwdriving-v0", steps=400, num_envs=2,
+                 seed=0, run=run, resume_run=True)
+
+
+def test_demonstrator_of_a_task_without_a_scripted_controller_is_refused():
+    with pytest.raises(ValueError, match="no scripted controller for 'PointReach'"):
+        demonstrator("PointReach")
