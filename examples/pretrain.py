@@ -80,7 +80,8 @@ def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int
     ``init`` (a saved model, e.g. a shipped agent) a fresh run starts from that model and its
     counters instead of a new one, and trains on up to ``steps``. A new run's first
     ``protocol.demonstrations[task]`` steps are the task's scripted controller acting
-    (``DreamerV3.learn_from_demonstrations``).
+    (``DreamerV3.learn_from_demonstrations``); a run resumed from a checkpoint without its replay
+    starts with as many again, so its replay holds them as the original's did.
     """
     context = init_distributed(device)
     if num_envs % context.world_size:
@@ -107,8 +108,12 @@ def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int
     if checkpoint_every:
         callback.insert(0, CheckpointEvery(run, checkpoint_every, replay=checkpoint_replay, metadata=settings))
     fresh = not resumed and init is None
-    if model.num_timesteps < min(demo_steps, steps):
-        model.learn_from_demonstrations(task_baselines.demonstrator(task), min(demo_steps, steps) - model.num_timesteps,
+    if resumed and len(model.replay_buffer) == 0:  # a checkpoint without its replay: show them again
+        shown = min(demo_steps, max(steps - model.num_timesteps, 0))
+    else:
+        shown = max(min(demo_steps, steps) - model.num_timesteps, 0)
+    if shown:
+        model.learn_from_demonstrations(task_baselines.demonstrator(task), shown,
                                         action_noise=protocol.demonstration_noise.get(task, 0.0), callback=callback,
                                         reset_num_timesteps=fresh, progress_bar=progress_bar)
         fresh = False

@@ -78,7 +78,8 @@ def test_make_env_runs_traversal_with_the_examples_options():
 
 def test_pretrain_starts_with_the_scripted_demonstrations_then_lets_the_actor_act(tmp_path):
     """The first ``demonstrations`` steps in the replay are the scripted screwdriver's (its bit
-    command is always exactly +-1), the rest the actor's; the run's settings record both."""
+    command is always exactly +-1), the rest the actor's; the run's settings record both, and a
+    run resumed without its replay is shown the controller again."""
     from pretrain import pretrain
 
     from sb3_dreamer.checkpoint import RunFolder
@@ -93,6 +94,9 @@ def test_pretrain_starts_with_the_scripted_demonstrations_then_lets_the_actor_ac
     assert (bit[:, :100] == 1.0).all() and not (bit[:, 100:] == 1.0).all()
     assert run.latest().metadata == {"task": "Screwdriving-v0", "envs": 2, "seed": 0, "broken": False,
                                      "options": TASK_OPTIONS["Screwdriving-v0"], "demonstrations": 200}
+    resumed = pretrain(protocol, "Screwdriving-v0", steps=400, num_envs=2, seed=0, run=run, resume_run=True)
+    bit = resumed.replay_buffer.data["action"][:, :50, 6].abs().cpu().numpy()
+    assert resumed.num_timesteps == 400 and (bit == 1.0).all()  # no replay in the checkpoint: shown again
     with pytest.raises(ValueError, match="started with"):  # a run of other settings is not resumed
         pretrain(dataclasses.replace(protocol, demonstrations={}), "Screwdriving-v0", steps=400, num_envs=2,
                  seed=0, run=run, resume_run=True)
