@@ -115,9 +115,10 @@ def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int
     if shown:
         model.learn_from_demonstrations(task_baselines.demonstrator(task), shown,
                                         action_noise=protocol.demonstration_noise.get(task, 0.0), callback=callback,
-                                        reset_num_timesteps=fresh, progress_bar=progress_bar)
+                                        tb_log_name=task, reset_num_timesteps=fresh, progress_bar=progress_bar)
         fresh = False
-    model.learn(max(steps - model.num_timesteps, 0), callback=callback, reset_num_timesteps=fresh,
+    # One TensorBoard name per task: a continued learn logs to its name's newest run, never another task's.
+    model.learn(max(steps - model.num_timesteps, 0), callback=callback, tb_log_name=task, reset_num_timesteps=fresh,
                 progress_bar=progress_bar)
     return model
 
