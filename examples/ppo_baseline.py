@@ -1,6 +1,10 @@
-"""Learnability check: SB3 PPO on OrbitalNavigation-v0 on the CPU, scored like every agent here.
+"""Learnability check: SB3 PPO on a Newton task on the CPU, scored like every agent here.
 
     OMP_NUM_THREADS=1 python examples/ppo_baseline.py --steps 1000000 --threads 1
+    OMP_NUM_THREADS=1 python examples/ppo_baseline.py --task PlanetaryTraversal-v0 --steps 1000000
+
+The envs are the examples' (``examples/tasks.make_env``: each task's ``TASK_OPTIONS`` and reward
+scale), so PPO sees the tasks as the DreamerV3 runs of ``pretrain.py`` do.
 
 Settings suit bounded thrust commands: a small initial action std (``log_std_init=-1``: std 0.37,
 so early commands mostly stay in [-1, 1] instead of saturating), short rollouts per world
@@ -19,14 +23,14 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 
-from newton_tasks import make_vec_env
 from sb3_dreamer.evaluation import ProgressCallback, evaluate_progress
+from tasks import DEGRADATIONS, make_env
 
-TASK = "OrbitalNavigation-v0"
+NEWTON_TASKS = [task for task in DEGRADATIONS if task != "PointReach"]
 
 
 class ZeroAction:
-    """A policy that never fires a thruster (``a = 0`` gives zero thrust): the spacecraft coasts."""
+    """The zero action in every world: the spacecraft coasts, the rover parks, the arm holds still."""
 
     def __init__(self, action_dim: int):
         self.action_dim = action_dim
@@ -57,9 +61,9 @@ class PrintProgress(BaseCallback):
         return True
 
 
-def score(policy, seed: int, worlds: int) -> float:
+def score(task: str, policy, seed: int, worlds: int) -> float:
     """Mean episode progress of ``policy`` on ``worlds`` fresh randomised worlds (one episode each)."""
-    env = make_vec_env(TASK, num_envs=worlds, device="cpu", seed=seed)
+    env = make_env(task, broken=False, num_envs=worlds, seed=seed, device="cpu")
     scores = evaluate_progress(policy, env, n_episodes=worlds, deterministic=True)
     env.close()
     return float(np.mean(scores))
@@ -67,6 +71,7 @@ def score(policy, seed: int, worlds: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--task", choices=NEWTON_TASKS, default="OrbitalNavigation-v0")
     parser.add_argument("--steps", type=int, default=1_000_000)
     parser.add_argument("--worlds", type=int, default=16)
     parser.add_argument("--n-steps", type=int, default=128, help="rollout length per world")
@@ -78,7 +83,7 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
-    env = make_vec_env(TASK, num_envs=args.worlds, device="cpu", seed=args.seed)
+    env = make_env(args.task, broken=False, num_envs=args.worlds, seed=args.seed, device="cpu")
     model = PPO("MultiInputPolicy", env, n_steps=args.n_steps, batch_size=512, n_epochs=10, gamma=0.98,
                 gae_lambda=0.95, learning_rate=3e-4, clip_range=0.2, ent_coef=0.0, seed=args.seed,
                 policy_kwargs=dict(log_std_init=args.log_std_init, net_arch=[128, 128]), device="cpu")
@@ -89,9 +94,9 @@ def main() -> None:
     if args.save:
         model.save(args.save)
     eval_seed = 10_000 + args.seed
-    ppo = score(model, eval_seed, args.eval_worlds)
-    coasting = score(ZeroAction(env.action_space.shape[0]), eval_seed, args.eval_worlds)
-    print(f"{TASK}: PPO progress {ppo:.3f} vs coasting {coasting:.3f} over {args.eval_worlds} worlds after "
+    ppo = score(args.task, model, eval_seed, args.eval_worlds)
+    coasting = score(args.task, ZeroAction(env.action_space.shape[0]), eval_seed, args.eval_worlds)
+    print(f"{args.task}: PPO progress {ppo:.3f} vs zero action {coasting:.3f} over {args.eval_worlds} worlds after "
           f"{args.steps} steps ({minutes:.1f} min, {args.threads} thread(s), {args.worlds} worlds x "
           f"{args.n_steps}-step rollouts, log_std_init {args.log_std_init})")
 
