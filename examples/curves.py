@@ -163,7 +163,7 @@ def plot_curves(path: pathlib.Path, curves: Mapping[str, pathlib.Path], levels: 
     for ax in axes:
         for (name, value), color in zip(levels.items(), ("tab:gray", "tab:red", "tab:green")):
             ax.axhline(value, color=color, ls="--", lw=1, label=name)
-        ax.set_ylim(0.0, 1.0)
+        ax.set_ylim(-0.02, 1.02)  # levels at 0 and 1 stay visible
         ax.grid(alpha=0.3)
     axes[0].set(xlabel="env steps (all worlds)", ylabel="task progress (deterministic policy)")
     axes[1].set(xlabel="wall time [h]")
