@@ -10,6 +10,7 @@ import sys
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
+import pytest
 import torch
 
 from sb3_dreamer import DreamerV3
