@@ -361,13 +361,19 @@ class DreamerV3(BaseAlgorithm):
         progress_bar: bool = False,
     ) -> SelfDreamerV3:
         """Collect ``total_timesteps`` env steps, training at ``train_ratio`` (SB3 semantics)."""
+        return self._learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)
+
+    def _learn(self: SelfDreamerV3, total_timesteps: int, callback: MaybeCallback, log_interval: int,
+               tb_log_name: str, reset_num_timesteps: bool, progress_bar: bool, **loop_kwargs: Any) -> SelfDreamerV3:
+        """``learn``'s body; ``loop_kwargs`` go to ``_run_loop`` (e.g. a demonstrator)."""
         total_timesteps = check_learn_arguments(total_timesteps, log_interval, tb_log_name)
         total_timesteps, callback = self._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
         if reset_num_timesteps or self._last_obs is None:
             self._reset_acting_state(self.n_envs)
-        self._run_loop(total_timesteps, callback, log_interval, self.replay_buffer, self._updater, self.train_ratio)
+        self._run_loop(total_timesteps, callback, log_interval, self.replay_buffer, self._updater, self.train_ratio,
+                       **loop_kwargs)
         return self
 
     def learn_from_demonstrations(
@@ -394,15 +400,8 @@ class DreamerV3(BaseAlgorithm):
         if not isinstance(self.action_space, spaces.Box):
             raise TypeError(f"learn_from_demonstrations needs a Box action space, got {self.action_space}")
         check_real("action_noise", action_noise, 0.0)
-        total_timesteps = check_learn_arguments(total_timesteps, log_interval, tb_log_name)
-        total_timesteps, callback = self._setup_learn(
-            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
-        )
-        if reset_num_timesteps or self._last_obs is None:
-            self._reset_acting_state(self.n_envs)
-        self._run_loop(total_timesteps, callback, log_interval, self.replay_buffer, self._updater, self.train_ratio,
-                       action_noise=action_noise, demonstrator=demonstrator)
-        return self
+        return self._learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar,
+                           action_noise=action_noise, demonstrator=demonstrator)
 
     # ----- adaptation --------------------------------------------------------------------------
 
