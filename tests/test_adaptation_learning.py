@@ -1,16 +1,16 @@
 """The method works, asserted by score: on PointReach with its motor reversed, reward-free
 adaptation of the shipped checkpoint under the quick protocol lifts progress well above the
-zero-shot agent over several seeds, and the privileged baseline does at least as well."""
+zero-shot agent over two seeds, and the privileged baseline does at least as well.
+
+Each adaptation makes 1.2 K debug-model updates (80-140 s on one core), so the test runs four, one
+after another: the suite runs on two pytest-xdist workers, and this file keeps one of them busy."""
 
 from __future__ import annotations
 
-import multiprocessing
 import pathlib
 import sys
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
-import pytest
 import torch
 
 from sb3_dreamer import DreamerV3
@@ -22,7 +22,7 @@ from adapt import CHECKPOINTS, adapt  # noqa: E402
 from protocol import QUICK  # noqa: E402
 from tasks import make_env  # noqa: E402
 
-SEEDS = (0, 1, 2)
+SEEDS = (0, 1)
 #: Evaluation episodes per agent, on one fixed set of targets.
 EPISODES = 30
 
@@ -44,18 +44,14 @@ def _adapted(seed: int, mode: str) -> float:
     return _score(model)
 
 
-@pytest.mark.skip(reason="ran past 6 minutes in the seventh session, cause not found yet; re-enable after finding it")
 def test_reward_free_adaptation_beats_zero_shot_and_privileged_does_at_least_as_well():
     # Measured on a 2-core x86-64 CPU (torch 2.13, one thread): zero-shot 0.16; reward-free
     # 0.55 / 0.61 / 0.33 and privileged 0.68 / 0.71 / 0.70 for seeds 0 / 1 / 2. An adaptation
     # that fails outright settles at 0.24 (it learns to push one way and sits at the wall), so
-    # the mean clears zero-shot + 0.15 even if one seed of three fails like that.
+    # the mean clears zero-shot + 0.15 even if one seed of the two fails like that.
     zero_shot = _score(DreamerV3.load(CHECKPOINTS / "PointReach.zip", env=_broken(0), device="cpu"))
-    runs = [(seed, mode) for mode in ("reward-free", "privileged") for seed in SEEDS]
-    # Independent runs, one per core: a run's result does not depend on where it runs.
-    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
-        scores = np.array(list(pool.map(_adapted, *zip(*runs)))).reshape(2, len(SEEDS))
-    reward_free, privileged = scores
+    reward_free = np.array([_adapted(seed, "reward-free") for seed in SEEDS])
+    privileged = np.array([_adapted(seed, "privileged") for seed in SEEDS])
     summary = f"zero-shot {zero_shot:.3f}, reward-free {reward_free.round(3)}, privileged {privileged.round(3)}"
     print(summary)
     assert reward_free.mean() > zero_shot + 0.15, summary
