@@ -71,11 +71,12 @@ def curve(episodes: list[EpisodeScore], minutes: float, points: int) -> tuple[np
     return edges[1:], means
 
 
-def from_scratch(protocol: Protocol, env, seed: int, minutes: float, device: str) -> tuple[DreamerV3, ProgressCallback]:
-    """A new agent of the protocol's model trained with rewards on ``env`` for ``minutes`` of
-    interaction at the adaptation's training ratio: what the adapting agents' budget buys without
+def from_scratch(protocol: Protocol, task: str, env, seed: int, minutes: float,
+                 device: str) -> tuple[DreamerV3, ProgressCallback]:
+    """A new agent of the protocol's model for ``task`` trained with rewards on ``env`` for ``minutes``
+    of interaction at the adaptation's training ratio: what the adapting agents' budget buys without
     pre-training."""
-    settings = {**protocol.model, "train_ratio": protocol.train_ratio}
+    settings = {**protocol.model_for(task), "train_ratio": protocol.train_ratio}
     model = DreamerV3(policy_for(env.observation_space), env, seed=seed, device=device, **settings)
     progress = ProgressCallback()
     model.learn(steps_for(env, minutes, None), callback=progress)
@@ -87,7 +88,7 @@ def run_agent(protocol: Protocol, task: str, checkpoint: pathlib.Path, seed: int
     """One agent's curve over the window and its end-of-window scores, for one seed."""
     minutes = protocol.minutes
     if agent == "from-scratch":
-        model, progress = from_scratch(protocol, adaptation_env(task, seed, device), seed, minutes, device)
+        model, progress = from_scratch(protocol, task, adaptation_env(task, seed, device), seed, minutes, device)
         played = progress.tracker.episodes
     else:
         model, env = load_for_adaptation(checkpoint, task, seed, device)
