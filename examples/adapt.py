@@ -60,8 +60,8 @@ def adapt(model: DreamerV3, env, protocol: Protocol, mode: str, minutes: float |
     freeze = freeze or (protocol.freeze if mode == "reward-free" else "all")
     progress = ProgressCallback()
     method(env, minutes=minutes or protocol.minutes, train_ratio=protocol.train_ratio, freeze=freeze,
-           world_model_lr=protocol.world_model_lr, action_noise=protocol.action_noise, callback=progress,
-           progress_bar=progress_bar)
+           world_model_lr=protocol.world_model_lr, actor_critic_lr=protocol.actor_critic_lr,
+           action_noise=protocol.action_noise, callback=progress, progress_bar=progress_bar)
     return progress
 
 

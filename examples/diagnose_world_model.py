@@ -116,8 +116,8 @@ def main(argv: list[str] | None = None) -> None:
     watch.history.append((0, results["broken, before"].mean_error))
     start = time.perf_counter()
     model.reward_free_adapt(broken, minutes=args.minutes, train_ratio=protocol.train_ratio, freeze=freeze,
-                            world_model_lr=protocol.world_model_lr, action_noise=protocol.action_noise,
-                            callback=watch, log_interval=None)
+                            world_model_lr=protocol.world_model_lr, actor_critic_lr=protocol.actor_critic_lr,
+                            action_noise=protocol.action_noise, callback=watch, log_interval=None)
     elapsed = time.perf_counter() - start
     results["broken, after"] = open_loop_prediction(model, data["broken"], args.context, args.horizon)
     watch.history.append((steps_for(broken, args.minutes, None), results["broken, after"].mean_error))

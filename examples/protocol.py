@@ -21,6 +21,8 @@ class Protocol:
     minutes: float
     train_ratio: float
     world_model_lr: float
+    #: The actor-critic's learning rate while adapting; None keeps the pre-trained agent's.
+    actor_critic_lr: float | None = None
     freeze: str = "dynamics"
     action_noise: float = 0.02
     seeds: tuple[int, ...] = (0, 1, 2)
@@ -75,8 +77,11 @@ QUICK = Protocol(
 #: Adaptation, on one broken world: 10 minutes of interaction instead of 60, at ratio 128 instead
 #: of 2048 (with batch 8 x 32 that is one update per two env steps, 3 K updates, 3-5 minutes on
 #: one core, where the paper's 60 min at 2048 make two per step); the world model at 3e-5, a tenth
-#: of the pre-training rate as in the paper (4e-6 against 4e-5), the actor-critic at its own; noise
-#: 0.02 as in the paper. A shorter window cannot show the paper's late decay (after 30-40 min).
+#: of the pre-training rate as in the paper (4e-6 against 4e-5); noise 0.02 as in the paper. The
+#: actor-critic adapts at 3e-5, a tenth of the protocol's pre-training rate and near the recipe's
+#: (the paper adapts at its pre-training rates): at 3e-4 the privileged traversal agent fell from
+#: 0.45 (zero-shot) to 0.16 within the first episode, and with 3e-5 it rose to 0.66 (seed 0, README).
+#: A shorter window cannot show the paper's late decay (after 30-40 min).
 #: Traversal and screwdriving, two more departures (``task_config``, ``demonstrations``):
 #:   - the actor's std bounded to [0.05, 0.15] (traversal) and [0.01, 0.05] (screwdriving) instead
 #:     of [0.1, 0.4]: exploration noise forfeits both rewards. Gaussian noise on the scripted
@@ -105,6 +110,7 @@ CPU = Protocol(
     minutes=10.0,
     train_ratio=128.0,
     world_model_lr=3e-5,
+    actor_critic_lr=3e-5,
     freeze="anchored",
     seeds=(0, 1, 2),
     task_config={

@@ -414,6 +414,7 @@ class DreamerV3(BaseAlgorithm):
         train_ratio: float = 2048.0,
         freeze: str | FreezePolicy = "dynamics",
         world_model_lr: float = 4e-6,
+        actor_critic_lr: float | None = None,
         action_noise: float = 0.02,
         callback: MaybeCallback = None,
         progress_bar: bool = False,
@@ -426,14 +427,15 @@ class DreamerV3(BaseAlgorithm):
         (``steps`` overrides). Rewards are withheld by :class:`RewardFreeVecEnv` and the new
         transitions go to a fresh replay with no reward column. Only the parts ``freeze`` names
         train, at ``world_model_lr``, on its losses; the actor-critic retrains in imagination on
-        the frozen reward head at ``train_ratio``; Gaussian ``action_noise`` is added to the
-        normalised actions while collecting.
+        the frozen reward head at ``train_ratio``, at ``actor_critic_lr`` (default: the model's
+        ``learning_rate``); Gaussian ``action_noise`` is added to the normalised actions while
+        collecting.
         """
-        check_adaptation_arguments(minutes, steps, train_ratio, world_model_lr, action_noise, log_interval,
-                                   tb_log_name)
+        check_adaptation_arguments(minutes, steps, train_ratio, world_model_lr, actor_critic_lr, action_noise,
+                                   log_interval, tb_log_name)
         policy = FreezePolicy.resolve(freeze).without_reward()
-        return self._adapt(env, minutes, steps, train_ratio, policy, world_model_lr, action_noise, callback,
-                           progress_bar, log_interval, tb_log_name, reward_free=True)
+        return self._adapt(env, minutes, steps, train_ratio, policy, world_model_lr, actor_critic_lr, action_noise,
+                           callback, progress_bar, log_interval, tb_log_name, reward_free=True)
 
     def adapt(
         self: SelfDreamerV3,
@@ -444,6 +446,7 @@ class DreamerV3(BaseAlgorithm):
         train_ratio: float = 2048.0,
         freeze: str | FreezePolicy = "all",
         world_model_lr: float = 4e-6,
+        actor_critic_lr: float | None = None,
         action_noise: float = 0.02,
         callback: MaybeCallback = None,
         progress_bar: bool = False,
@@ -452,13 +455,14 @@ class DreamerV3(BaseAlgorithm):
     ) -> SelfDreamerV3:
         """The privileged baseline: the same loop as :meth:`reward_free_adapt`, with rewards and
         (by default) the whole world model trainable at the reduced learning rate."""
-        check_adaptation_arguments(minutes, steps, train_ratio, world_model_lr, action_noise, log_interval,
-                                   tb_log_name)
+        check_adaptation_arguments(minutes, steps, train_ratio, world_model_lr, actor_critic_lr, action_noise,
+                                   log_interval, tb_log_name)
         return self._adapt(env, minutes, steps, train_ratio, FreezePolicy.resolve(freeze), world_model_lr,
-                           action_noise, callback, progress_bar, log_interval, tb_log_name, reward_free=False)
+                           actor_critic_lr, action_noise, callback, progress_bar, log_interval, tb_log_name,
+                           reward_free=False)
 
-    def _adapt(self, env, minutes, steps, train_ratio, freeze: FreezePolicy, world_model_lr, action_noise,
-               callback, progress_bar, log_interval, tb_log_name, reward_free: bool):
+    def _adapt(self, env, minutes, steps, train_ratio, freeze: FreezePolicy, world_model_lr, actor_critic_lr,
+               action_noise, callback, progress_bar, log_interval, tb_log_name, reward_free: bool):
         venv = self._wrap_env(env, self.verbose)
         check_for_correct_spaces(venv, self.observation_space, self.action_space)
         if reward_free:
@@ -471,7 +475,7 @@ class DreamerV3(BaseAlgorithm):
         policy = self.policy
         world_params = freeze.apply(policy.world_model)
         behavior_params = [p for p in policy.behavior.parameters() if p.requires_grad]
-        optimizer = policy.make_optimizer(behavior_params, self.learning_rate)
+        optimizer = policy.make_optimizer(behavior_params, actor_critic_lr or self.learning_rate)
         if world_params:
             optimizer.add_param_group({"params": world_params, "lr": world_model_lr})
         self._carry_optimizer_state(optimizer)

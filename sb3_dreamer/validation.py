@@ -176,7 +176,8 @@ def check_learn_arguments(total_timesteps: Any, log_interval: Any, tb_log_name: 
 
 
 def check_adaptation_arguments(minutes: Any, steps: Any, train_ratio: Any, world_model_lr: Any,
-                               action_noise: Any, log_interval: Any, tb_log_name: Any) -> None:
+                               actor_critic_lr: Any, action_noise: Any, log_interval: Any,
+                               tb_log_name: Any) -> None:
     """``reward_free_adapt``'s and ``adapt``'s arguments (``freeze`` is checked by FreezePolicy)."""
     if steps is None:
         check_real("minutes", minutes, 0.0, low_open=True)
@@ -184,5 +185,7 @@ def check_adaptation_arguments(minutes: Any, steps: Any, train_ratio: Any, world
         check_int("steps", steps, 1)
     check_real("train_ratio", train_ratio, 0.0, low_open=True)
     check_real("world_model_lr", world_model_lr, 0.0, low_open=True)
+    if actor_critic_lr is not None:
+        check_real("actor_critic_lr", actor_critic_lr, 0.0, low_open=True)
     check_real("action_noise", action_noise, 0.0)
     check_learn_arguments(0, log_interval, tb_log_name)

@@ -101,6 +101,18 @@ def test_frozen_parameters_stay_bit_identical_and_trainable_ones_change(pretrain
     assert all(p.requires_grad for p in model.policy.world_model.parameters()), "requires_grad not restored"
 
 
+@pytest.mark.parametrize("method", ["reward_free_adapt", "adapt"])
+def test_actor_critic_lr_sets_the_behaviour_rate_and_leaves_the_model_rate(pretrained_path, method):
+    model = _load(pretrained_path, PointReach())
+    grab = GrabOptimizer()
+    getattr(model, method)(PointReach(), freeze="dynamics", callback=grab, actor_critic_lr=1e-6, **ADAPT)
+    behavior = {id(p) for p in model.policy.behavior.parameters()}
+    rates = {group["lr"] for group in grab.optimizer.param_groups
+             if {id(p) for p in group["params"]} <= behavior}
+    assert rates == {1e-6}
+    assert model.learning_rate != 1e-6  # the override is for this adaptation only
+
+
 class Poison:
     """A reward that raises on any use: reading it in any way fails the test."""
 

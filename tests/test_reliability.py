@@ -170,6 +170,8 @@ class _Timed(gym.Wrapper):
 BAD_ADAPTATION = [
     ({"world_model_lr": -0.01}, "world_model_lr=-0.01"),
     ({"world_model_lr": math.nan}, "world_model_lr=nan"),
+    ({"actor_critic_lr": 0.0}, "actor_critic_lr=0.0"),
+    ({"actor_critic_lr": math.inf}, "actor_critic_lr=inf"),
     ({"train_ratio": -1000.0}, "train_ratio=-1000.0"),
     ({"train_ratio": 0.0}, r"train_ratio=0.0 is out of range: need a finite number > 0"),
     ({"minutes": math.nan}, "minutes=nan"),
