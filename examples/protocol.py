@@ -97,10 +97,11 @@ QUICK = Protocol(
 #:     The actor is never trained to copy them: it learns in imagination as usual, from replay
 #:     states that include theirs. The cost: the agent is not learned from scratch, as the paper's.
 #: Reward-free adaptation uses our ``anchored`` freeze: on the shipped orbital agent (which the
-#: failure barely hurts) the paper's ``dynamics`` (KL only) took progress from 0.73 to 0.45 in the
-#: window and made the world model's predictions worse; ``anchored`` lost less (0.61, above
-#: ``dynamics`` on each of three seeds) and improved the predictions (README, "The paper's
-#: comparison on OrbitalNavigation-v0"); ``reproduce_paper.py`` runs both.
+#: failure barely hurts) the paper's ``dynamics`` (KL only) took progress from 0.73 to 0.33 in the
+#: window and made the world model's predictions worse; ``anchored`` lost less (0.64, above
+#: ``dynamics`` on each of three seeds) and improved the predictions. On traversal (one seed) both
+#: collapse, ``anchored`` further (README, "The paper's comparison on the Newton tasks");
+#: ``reproduce_paper.py`` runs both.
 CPU = Protocol(
     tasks=("OrbitalNavigation-v0", "PlanetaryTraversal-v0", "Screwdriving-v0"),
     model=dict(size="size1m", batch_size=8, batch_length=32, train_ratio=16.0, learning_rate=3e-4,

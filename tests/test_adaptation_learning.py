@@ -45,8 +45,8 @@ def _adapted(seed: int, mode: str) -> float:
 
 
 def test_reward_free_adaptation_beats_zero_shot_and_privileged_does_at_least_as_well():
-    # Measured on a 2-core x86-64 CPU (torch 2.13, one thread): zero-shot 0.16; reward-free
-    # 0.55 / 0.61 / 0.33 and privileged 0.68 / 0.71 / 0.70 for seeds 0 / 1 / 2. An adaptation
+    # Measured on a 2-core x86-64 CPU (torch 2.13, one thread, 2026-12-18): zero-shot 0.158;
+    # reward-free 0.681 / 0.595 and privileged 0.803 / 0.638 for seeds 0 / 1 (417 s). An adaptation
     # that fails outright settles at 0.24 (it learns to push one way and sits at the wall), so
     # the mean clears zero-shot + 0.15 even if one seed of the two fails like that.
     zero_shot = _score(DreamerV3.load(CHECKPOINTS / "PointReach.zip", env=_broken(0), device="cpu"))
