@@ -99,8 +99,8 @@ QUICK = Protocol(
 #: Reward-free adaptation uses our ``anchored`` freeze: on the shipped orbital agent (which the
 #: failure barely hurts) the paper's ``dynamics`` (KL only) took progress from 0.73 to 0.33 in the
 #: window and made the world model's predictions worse; ``anchored`` lost less (0.64, above
-#: ``dynamics`` on each of three seeds) and improved the predictions. On traversal (one seed) both
-#: collapse, ``anchored`` further (README, "The paper's comparison on the Newton tasks");
+#: ``dynamics`` on each of three seeds) and improved the predictions. On traversal both collapse
+#: on three seeds, ``anchored`` further (README, "The paper's comparison on the Newton tasks");
 #: ``reproduce_paper.py`` runs both.
 CPU = Protocol(
     tasks=("OrbitalNavigation-v0", "PlanetaryTraversal-v0", "Screwdriving-v0"),
