@@ -32,7 +32,6 @@ import csv
 import json
 import pathlib
 import time
-import warnings
 from collections.abc import Callable
 from functools import partial
 
@@ -178,14 +177,14 @@ def plot(task: str, results: dict[str, dict[int, dict]], minutes: float, path: p
             continue
         times = np.array(next(iter(by_seed.values()))["minutes"])
         values = np.array([r["progress"] for r in by_seed.values()], dtype=float)
-        with warnings.catch_warnings():  # a window bin where no seed finished an episode stays NaN
-            warnings.simplefilter("ignore", RuntimeWarning)
-            mean, std = np.nanmean(values, axis=0), np.nanstd(values, axis=0)
+        # Long episodes (traversal: 2 min) leave window bins where no seed finished one: drawn through.
+        done = np.isfinite(values).any(axis=0)
+        times, values = times[done], values[:, done]
+        mean, std = np.nanmean(values, axis=0), np.nanstd(values, axis=0)
         style = ":" if agent == "from-scratch" else "-"
-        done = np.isfinite(mean)  # long episodes (traversal: 2 min) leave bins with none finished
-        ax.plot(times[done], mean[done], style, marker=".", color=COLORS[agent],
-                label=f"{LABELS[agent]}, {len(values)} seed(s)", lw=2)
-        ax.fill_between(times[done], (mean - std)[done], (mean + std)[done], color=COLORS[agent], alpha=0.15, lw=0)
+        ax.plot(times, mean, style, marker=".", color=COLORS[agent], label=f"{LABELS[agent]}, {len(values)} seed(s)",
+                lw=2)
+        ax.fill_between(times, mean - std, mean + std, color=COLORS[agent], alpha=0.15, lw=0)
     ax.set(title=f"{task} ({DEGRADATIONS[task]})", xlabel="interaction time after the failure [min]",
            ylabel="episode progress while adapting", xlim=(0, minutes), ylim=(0, 1))
     ax.grid(alpha=0.3)

@@ -475,7 +475,8 @@ class DreamerV3(BaseAlgorithm):
         policy = self.policy
         world_params = freeze.apply(policy.world_model)
         behavior_params = [p for p in policy.behavior.parameters() if p.requires_grad]
-        optimizer = policy.make_optimizer(behavior_params, actor_critic_lr or self.learning_rate)
+        behavior_lr = self.learning_rate if actor_critic_lr is None else actor_critic_lr
+        optimizer = policy.make_optimizer(behavior_params, behavior_lr)
         if world_params:
             optimizer.add_param_group({"params": world_params, "lr": world_model_lr})
         self._carry_optimizer_state(optimizer)
