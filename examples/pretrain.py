@@ -92,7 +92,7 @@ def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int
                    device=context.device)
     demo_steps = 0 if init is not None else protocol.demonstrations.get(task, 0)
     settings = {"task": task, "envs": num_envs, "seed": seed, "broken": broken,
-                "options": TASK_OPTIONS.get(task, {}), "demonstrations": demo_steps}
+                "options": TASK_OPTIONS.get(task, {}), "demonstrations": demo_steps, "model": protocol.model_for(task)}
     model = resume(run, env, context, settings, tensorboard_log) if resume_run else None
     resumed = model is not None
     if not resumed:

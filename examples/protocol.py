@@ -94,8 +94,13 @@ QUICK = Protocol(
 #:     states a competent policy reaches, which an agent exploring from scratch reached in neither
 #:     task within 260 K steps (traversal parks: SRB's reward pays a parked rover 73% of the
 #:     scripted return; screwdriving earns nothing until the tip is inside a socket 1 mm wide).
-#:     The actor is never trained to copy them: it learns in imagination as usual, from replay
+#:     On traversal the actor never copies them: it learns in imagination as usual, from replay
 #:     states that include theirs. The cost: the agent is not learned from scratch, as the paper's.
+#:   - screwdriving also clones the demonstrated actions (``scale_bc=1``: the actor's negative
+#:     log-likelihood of them, beside its imagination loss, for as long as they are in the replay):
+#:     without it a 120 K-step run never turned the bolt (its actor's own actions, at the lowest
+#:     std 0.01, are noisier than the scripted controller survives: noise of std 0.001 takes its
+#:     return from 0.71 to 0.01), so imagination alone never found the socket.
 #: Reward-free adaptation uses our ``anchored`` freeze: on the shipped orbital agent (which the
 #: failure barely hurts) the paper's ``dynamics`` (KL only) took progress from 0.73 to 0.33 in the
 #: window and made the world model's predictions worse; ``anchored`` lost less (0.64, above
@@ -116,7 +121,7 @@ CPU = Protocol(
     seeds=(0, 1, 2),
     task_config={
         "PlanetaryTraversal-v0": {"actor_min_std": 0.05, "actor_max_std": 0.15},
-        "Screwdriving-v0": {"actor_min_std": 0.01, "actor_max_std": 0.05},
+        "Screwdriving-v0": {"actor_min_std": 0.01, "actor_max_std": 0.05, "scale_bc": 1.0},
     },
     demonstrations={"PlanetaryTraversal-v0": 48_000, "Screwdriving-v0": 48_000},
     demonstration_noise={"PlanetaryTraversal-v0": 0.05},

@@ -227,6 +227,16 @@ class Behavior(nn.Module):
         weight = 1.0 - is_last[:, :-1].float()
         return weight * self._critic_loss(self.critic.logits(feats[:, :-1]), ret.detach(), slow_value)
 
+    def cloning_loss(self, feats: torch.Tensor, actions: torch.Tensor, demonstrated: torch.Tensor) -> torch.Tensor:
+        """The actor's mean negative log-likelihood of the ``demonstrated`` steps' actions, taken
+        in the replayed posterior states ``feats`` (B, T, F); zero when the batch holds none.
+
+        The states are detached: cloning shapes the actor only, never the representation.
+        """
+        logp, _ = self.actor.log_prob_entropy(feats, actions)
+        mask = demonstrated.float()
+        return -(logp * mask).sum() / mask.sum().clamp(min=1.0)
+
     def _critic_loss(self, logits: torch.Tensor, target: torch.Tensor, slow_value: torch.Tensor) -> torch.Tensor:
         """Two-hot NLL of the return target plus the slow-critic regulariser, from one set of logits."""
         bins = self.critic.bins

@@ -230,7 +230,8 @@ class DreamerV3(BaseAlgorithm):
         if action_noise > 0.0 and not policy.discrete:
             action = (action + action_noise * torch.randn_like(action)).clamp(-1.0, 1.0)
         record = dict(obs, action=action, is_first=is_first, is_last=torch.zeros_like(is_first),
-                      is_terminal=torch.zeros_like(is_first), **self._latent_record(self._latent))
+                      is_terminal=torch.zeros_like(is_first), **self._latent_record(self._latent),
+                      demonstrated=torch.full_like(is_first, demonstrator is not None))
         if store_reward:
             record["reward"] = torch.as_tensor(self._last_reward, device=self.device)
         replay.add(record)
@@ -482,7 +483,8 @@ class DreamerV3(BaseAlgorithm):
         self._carry_optimizer_state(optimizer)
         scales = LossScales.from_config(policy)
         world_scales = {k: freeze.losses.get(k, 0.0) for k in scales.world_model()}
-        scales = dataclasses.replace(scales, **world_scales, repval=0.0 if reward_free else scales.repval)
+        # Adaptation replays hold no demonstrations, so there is nothing to clone.
+        scales = dataclasses.replace(scales, **world_scales, repval=0.0 if reward_free else scales.repval, bc=0.0)
         updater = self._make_updater(optimizer, scales)
         saved = {name: self.__dict__[name] for name in self._RUN_STATE if name in self.__dict__}
         self.env, self.n_envs, self._last_obs, self._update_credit = venv, venv.num_envs, None, 0.0

@@ -55,6 +55,9 @@ class DreamerConfig:
     scale_policy: float = 1.0
     scale_value: float = 1.0
     scale_repval: float = 0.3
+    #: Behaviour cloning of demonstrated actions (ours, not the recipe's: 0 leaves it out): the
+    #: actor's negative log-likelihood of the replay's demonstrator actions, at this weight.
+    scale_bc: float = 0.0
     # RSSM.
     free_nats: float = 1.0
     unimix: float = 0.01

@@ -1,8 +1,8 @@
 """Sequence replay on the training device: one ring buffer per environment stream.
 
 Each record is one time step of one environment: its observation, the action then taken, the
-reward that arrived with the observation, the ``is_first``/``is_last``/``is_terminal`` flags, and
-the latest posterior latent computed for it (DreamerV3's replay context: a training sequence
+reward that arrived with the observation, the ``is_first``/``is_last``/``is_terminal`` flags, whether
+a demonstrator chose the action (``demonstrated``), and the latest posterior latent computed for it (DreamerV3's replay context: a training sequence
 starts from the stored latent of its first step). As in the official agent, a record arrives with
 the posterior computed while acting, and each update that trains on it writes its posterior back.
 Storage is torch tensors on the training device; only the small index arrays of a batch are built
@@ -63,7 +63,7 @@ class SequenceReplay:
         self.data["action"] = zeros(action_dim)
         if with_reward:
             self.data["reward"] = zeros()
-        for flag in FLAGS:
+        for flag in (*FLAGS, "demonstrated"):
             self.data[flag] = zeros(dtype=torch.bool)
         self.data["deter"] = zeros(latent_dims[0])
         self.data["stoch"] = zeros(latent_dims[1])
@@ -84,12 +84,15 @@ class SequenceReplay:
 
         ``record`` holds every observation key, ``action``, the flags, the posterior latent of the
         step (``deter`` and the flattened one-hot ``stoch``), and ``reward`` when this replay stores
-        rewards; each tensor has the rows of ``env_ids`` in order.
+        rewards; each tensor has the rows of ``env_ids`` in order. ``demonstrated`` is optional:
+        without it the actions count as the agent's own.
         """
         env_ids = np.arange(self.n_envs) if env_ids is None else np.asarray(env_ids, dtype=np.int64)
         if len(env_ids) == 0:
             return
         expected = set(self.data)
+        if "demonstrated" not in record:
+            record = dict(record, demonstrated=torch.zeros(len(env_ids), dtype=torch.bool))
         missing = sorted(expected - set(record))
         if missing:
             raise KeyError(f"replay record lacks {missing}")
@@ -166,16 +169,20 @@ class SequenceReplay:
         }
 
     def load_state_dict(self, state: dict) -> None:
-        """Restore a :meth:`state_dict` of a replay with the same streams, capacity and fields."""
+        """Restore a :meth:`state_dict` of a replay with the same streams, capacity and fields; one
+        saved before replays had the ``demonstrated`` column counts every action as the agent's."""
         if (state["n_envs"], state["stream_length"]) != (self.n_envs, self.stream_length):
             raise ValueError(f"it holds {state['n_envs']} env streams of {state['stream_length']} steps; this "
                              f"replay has {self.n_envs} streams of {self.stream_length} (buffer_size "
                              f"{self.capacity}); make the model with the same number of envs and buffer_size")
+        data = dict(state["data"])
+        if "demonstrated" not in data:
+            data["demonstrated"] = torch.zeros_like(data["is_first"])
         shapes = {k: tuple(v.shape[2:]) for k, v in self.data.items()}
-        given = {k: tuple(v.shape[2:]) for k, v in state["data"].items()}
+        given = {k: tuple(v.shape[2:]) for k, v in data.items()}
         if shapes != given:
             raise ValueError(f"its fields {given} differ from this replay's {shapes}")
-        for k, v in state["data"].items():
+        for k, v in data.items():
             self.data[k].zero_()
             self.data[k][:, : v.shape[1]] = v.to(self.device)
         self.written = state["written"].numpy().astype(np.int64)

@@ -35,12 +35,13 @@ class LossScales:
     policy: float = 1.0
     value: float = 1.0
     repval: float = 0.3
+    bc: float = 0.0
 
     @classmethod
     def from_config(cls, policy: DreamerPolicy) -> "LossScales":
         c = policy.config
         return cls(c.scale_rec, c.scale_rew, c.scale_con, c.scale_dyn, c.scale_rep, c.scale_policy,
-                   c.scale_value, c.scale_repval)
+                   c.scale_value, c.scale_repval, c.scale_bc)
 
     def world_model(self) -> dict[str, float]:
         return {"rec": self.rec, "rew": self.rew, "con": self.con, "dyn": self.dyn, "rep": self.rep}
@@ -53,7 +54,7 @@ def dreamer_loss(policy: DreamerPolicy, batch: dict[str, torch.Tensor], scales: 
     size = policy.model_size
     B = batch["action"].shape[0]
     start = Latent(batch["deter"][:, 0], batch["stoch"][:, 0].reshape(B, size.stoch, size.classes))
-    seq = {k: v[:, 1:] for k, v in batch.items() if k not in ("deter", "stoch", "action")}
+    seq = {k: v[:, 1:] for k, v in batch.items() if k not in ("deter", "stoch", "action", "demonstrated")}
     out = wm.loss(seq, start, batch["action"][:, :-1], scales.world_model())
     post = out.posterior
     T = post.deter.shape[1]
@@ -76,6 +77,10 @@ def dreamer_loss(policy: DreamerPolicy, batch: dict[str, torch.Tensor], scales: 
         )
         total = total + scales.repval * repval.mean()
         metrics["loss_repval"] = repval.detach().mean()
+    if scales.bc:
+        bc = behavior.cloning_loss(post.features().detach(), batch["action"][:, 1:], batch["demonstrated"][:, 1:])
+        total = total + scales.bc * bc
+        metrics["loss_bc"] = bc.detach()
     metrics["loss"] = total.detach()
     return total, post.detach(), metrics
 

@@ -18,7 +18,7 @@ from gymnasium import spaces
 from sb3_dreamer.presets import SIZES, DreamerConfig
 
 #: Record fields of the replay besides the observations; an observation key may not take one.
-REPLAY_FIELDS = ("action", "reward", "is_first", "is_last", "is_terminal", "deter", "stoch")
+REPLAY_FIELDS = ("action", "reward", "is_first", "is_last", "is_terminal", "demonstrated", "deter", "stoch")
 
 INF = math.inf
 
@@ -72,7 +72,7 @@ _NON_NEGATIVE = (0.0, INF, False, False)
 _UNIT_OPEN = (0.0, 1.0, False, True)
 _RATE = (0.0, 1.0, True, False)
 CONFIG_RANGES: dict[str, tuple[float, float, bool, bool]] = {
-    **{f"scale_{k}": _NON_NEGATIVE for k in ("rec", "rew", "con", "dyn", "rep", "policy", "value", "repval")},
+    **{f"scale_{k}": _NON_NEGATIVE for k in ("rec", "rew", "con", "dyn", "rep", "policy", "value", "repval", "bc")},
     "free_nats": _NON_NEGATIVE, "unimix": _UNIT_OPEN, "imag_length": (1, INF, False, False),
     "imag_last": (0, INF, False, False), "horizon": (1, INF, False, False), "lam": (0.0, 1.0, False, False),
     "actent": _NON_NEGATIVE, "slowreg": _NON_NEGATIVE, "slow_critic_rate": _RATE, "retnorm_rate": _RATE,

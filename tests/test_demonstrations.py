@@ -7,6 +7,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_dreamer import DreamerV3
@@ -81,3 +82,43 @@ def test_negative_action_noise_is_refused():
     model = DreamerV3("MlpPolicy", make_env(), seed=0, **TEST_KWARGS)
     with pytest.raises(ValueError, match="action_noise"):
         model.learn_from_demonstrations(Reacher(), 10, action_noise=-0.1)
+
+
+def _actor_error_on_demonstrations(model: DreamerV3) -> float:
+    """Mean squared gap between the actor's mean action and the demonstrator's, on replayed
+    demonstration steps, from the posterior states the world model infers for them."""
+    from sb3_dreamer.update import LossScales, dreamer_loss
+
+    batch, _ = model.replay_buffer.sample(16, 16)
+    with torch.no_grad():
+        _, post, _ = dreamer_loss(model.policy, batch, LossScales())
+        mean, _ = model.policy.behavior.actor._params(post.features())
+    shown = batch["demonstrated"][:, 1:]
+    return float(((mean - batch["action"][:, 1:]).square().sum(-1)[shown]).mean())
+
+
+def test_behaviour_cloning_pulls_the_actor_to_the_demonstrated_actions():
+    errors = {}
+    for scale in (0.0, 1.0):
+        config = {**TEST_KWARGS["config"], "scale_bc": scale}
+        model = DreamerV3("MlpPolicy", make_env(), seed=0, **{**TEST_KWARGS, "config": config})
+        model.learn_from_demonstrations(Reacher(), 600)
+        errors[scale] = _actor_error_on_demonstrations(model)
+        assert ("loss_bc" in model._train_metrics) == bool(scale)
+    assert errors[1.0] < 0.5 * errors[0.0], errors  # measured: 0.012 against 0.049
+
+
+def test_cloning_loss_reads_only_the_demonstrated_steps():
+    model = DreamerV3("MlpPolicy", make_env(), seed=0, **TEST_KWARGS)
+    behavior = model.policy.behavior
+    feats = torch.randn(2, 5, model.policy.world_model.feat_dim)
+    actions = torch.rand(2, 5, 1) * 2 - 1
+    shown = torch.zeros(2, 5, dtype=torch.bool)
+    assert behavior.cloning_loss(feats, actions, shown) == 0.0
+    shown[0, 1:3] = True
+    loss = behavior.cloning_loss(feats, actions, shown)
+    other = actions.clone()
+    other[~shown] = -other[~shown]
+    torch.testing.assert_close(behavior.cloning_loss(feats, other, shown), loss)
+    logp, _ = behavior.actor.log_prob_entropy(feats[0, 1:3], actions[0, 1:3])
+    torch.testing.assert_close(loss, -logp.mean())

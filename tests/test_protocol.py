@@ -92,14 +92,17 @@ def test_pretrain_starts_with_the_scripted_demonstrations_then_lets_the_actor_ac
     assert model.num_timesteps == 300 and model._n_updates > 0
     bit = model.replay_buffer.data["action"][:, :150, 6].abs().cpu().numpy()
     assert (bit[:, :100] == 1.0).all() and not (bit[:, 100:] == 1.0).all()
+    shown = model.replay_buffer.data["demonstrated"][:, :150].cpu().numpy()
+    assert shown[:, :100].all() and not shown[:, 100:].any()
     assert run.latest().metadata == {"task": "Screwdriving-v0", "envs": 2, "seed": 0, "broken": False,
-                                     "options": TASK_OPTIONS["Screwdriving-v0"], "demonstrations": 200}
+                                     "options": TASK_OPTIONS["Screwdriving-v0"], "demonstrations": 200,
+                                     "model": protocol.model_for("Screwdriving-v0")}
     resumed = pretrain(protocol, "Screwdriving-v0", steps=400, num_envs=2, seed=0, run=run, resume_run=True)
     bit = resumed.replay_buffer.data["action"][:, :50, 6].abs().cpu().numpy()
     assert resumed.num_timesteps == 400 and (bit == 1.0).all()  # no replay in the checkpoint: shown again
-    with pytest.raises(ValueError, match="started with"):  # a run of other settings is not resumed
-        pretrain(dataclasses.replace(protocol, demonstrations={}), "Screwdriving-v0", steps=400, num_envs=2,
-                 seed=0, run=run, resume_run=True)
+    for other in (dataclasses.replace(protocol, demonstrations={}), dataclasses.replace(protocol, task_config={})):
+        with pytest.raises(ValueError, match="started with"):  # a run of other settings is not resumed
+            pretrain(other, "Screwdriving-v0", steps=400, num_envs=2, seed=0, run=run, resume_run=True)
 
 
 def test_demonstrator_of_a_task_without_a_scripted_controller_is_refused():
