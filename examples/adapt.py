@@ -4,6 +4,7 @@
     python examples/adapt.py --preset quick --mode privileged
     python examples/adapt.py --preset cpu --task OrbitalNavigation-v0   # shipped orbital agent
     python examples/adapt.py --preset paper --task OrbitalNavigation-v0 --checkpoint orbital.zip
+    python examples/adapt.py --preset cpu --task PlanetaryTraversal-v0 --freeze none --nominal   # a control
 
 Prints the progress of the pre-trained policy on the broken robot (zero-shot) and after adapting.
 """
@@ -26,17 +27,18 @@ CHECKPOINTS = pathlib.Path(__file__).resolve().parent / "checkpoints"
 MODES = ("reward-free", "privileged")
 
 
-def adaptation_env(task: str, seed: int, device: str = "auto") -> VecEnv:
-    """The world an agent adapts on, as in the paper: one broken robot with nominal physics."""
-    return make_env(task, broken=True, num_envs=1, seed=seed, randomize=False,
+def adaptation_env(task: str, seed: int, device: str = "auto", broken: bool = True) -> VecEnv:
+    """The world an agent adapts on, as in the paper: one broken robot with nominal physics
+    (``broken=False``: the nominal robot, a control)."""
+    return make_env(task, broken=broken, num_envs=1, seed=seed, randomize=False,
                     device=None if device == "auto" else device)
 
 
 def load_for_adaptation(checkpoint: pathlib.Path, task: str, seed: int, device: str = "auto",
-                        **overrides) -> tuple[DreamerV3, VecEnv]:
+                        broken: bool = True, **overrides) -> tuple[DreamerV3, VecEnv]:
     """The pre-trained agent (with ``DreamerV3.load`` ``overrides``) and its :func:`adaptation_env`,
     both seeded with ``seed``."""
-    env = adaptation_env(task, seed, device)
+    env = adaptation_env(task, seed, device, broken)
     model = DreamerV3.load(checkpoint, env=env, device=device, **overrides)
     model.set_random_seed(seed)
     return model, env
@@ -75,6 +77,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--minutes", type=float, help="interaction time (default: the preset's)")
     parser.add_argument("--freeze", help="FreezePolicy preset (default: the preset's for reward-free, all for privileged)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--nominal", action="store_true",
+                        help="adapt on the nominal robot instead: a control for what retraining alone does")
     parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes before and after")
     parser.add_argument("--device", default="auto", help="torch device of the agent: auto, cpu, cuda")
     parser.add_argument("--out", type=pathlib.Path, help="save the adapted agent here")
@@ -83,16 +87,18 @@ def main(argv: list[str] | None = None) -> None:
 
     protocol = select_protocol(args.preset)
     task = args.task or protocol.tasks[0]
-    model, env = load_for_adaptation(args.checkpoint or CHECKPOINTS / f"{task}.zip", task, args.seed, args.device)
+    model, env = load_for_adaptation(args.checkpoint or CHECKPOINTS / f"{task}.zip", task, args.seed, args.device,
+                                     broken=not args.nominal)
     before = evaluate_progress(model, env, args.episodes)
     start = time.perf_counter()
     progress = adapt(model, env, protocol, args.mode, args.minutes, args.progress_bar, args.freeze)
     elapsed = time.perf_counter() - start
     after = evaluate_progress(model, env, args.episodes)
     minutes = args.minutes or protocol.minutes
-    print(f"{task} with {DEGRADATIONS[task]}, {args.mode} adaptation for {minutes:g} minutes "
+    robot = "the nominal robot" if args.nominal else DEGRADATIONS[task]
+    print(f"{task} with {robot}, {args.mode} adaptation for {minutes:g} minutes "
           f"({progress.num_timesteps} steps, {elapsed:.0f} s)")
-    print(f"  {progress.tracker.metric} zero-shot {before.mean():.3f} +- {before.std():.3f}")
+    print(f"  {progress.tracker.metric} {'before' if args.nominal else 'zero-shot'} {before.mean():.3f} +- {before.std():.3f}")
     print(f"  {progress.tracker.metric} adapted   {after.mean():.3f} +- {after.std():.3f}")
     if args.out:
         model.save(args.out)

@@ -35,7 +35,7 @@ from gymnasium import spaces
 from protocol import PROTOCOLS, Protocol, select_protocol
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
-from tasks import DEGRADATIONS, TASK_OPTIONS, make_env
+from tasks import DEGRADATIONS, OBSERVATION_SCALES, REWARD_SCALES, TASK_OPTIONS, in_task_units, make_env
 
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.checkpoint import CheckpointEvery, RunFolder
@@ -66,6 +66,11 @@ def resume(run: RunFolder, env: VecEnv, context: DistributedContext, settings: d
     return model
 
 
+def observation_scales(task: str) -> dict[str, list[list[float]]]:
+    """``OBSERVATION_SCALES[task]`` as a run's settings hold it (JSON lists)."""
+    return {key: [list(span) for span in spans] for key, spans in OBSERVATION_SCALES.get(task, {}).items()}
+
+
 def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int, broken: bool = False,
              device: str = "auto", tensorboard_log: str | None = None, progress_bar: bool = False,
              run: RunFolder | None = None, checkpoint_every: int = 0, checkpoint_replay: bool = False,
@@ -92,7 +97,8 @@ def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int
                    device=context.device)
     demo_steps = 0 if init is not None else protocol.demonstrations.get(task, 0)
     settings = {"task": task, "envs": num_envs, "seed": seed, "broken": broken,
-                "options": TASK_OPTIONS.get(task, {}), "demonstrations": demo_steps, "model": protocol.model_for(task)}
+                "options": TASK_OPTIONS.get(task, {}), "demonstrations": demo_steps, "model": protocol.model_for(task),
+                "reward_scale": REWARD_SCALES.get(task, 1.0), "observation_scales": observation_scales(task)}
     model = resume(run, env, context, settings, tensorboard_log) if resume_run else None
     resumed = model is not None
     if not resumed:
@@ -113,7 +119,8 @@ def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int
     else:
         shown = max(min(demo_steps, steps) - model.num_timesteps, 0)
     if shown:
-        model.learn_from_demonstrations(task_baselines.demonstrator(task), shown,
+        demo = in_task_units(task_baselines.demonstrator(task, TASK_OPTIONS.get(task)), task)
+        model.learn_from_demonstrations(demo, shown,
                                         action_noise=protocol.demonstration_noise.get(task, 0.0), callback=callback,
                                         tb_log_name=task, reset_num_timesteps=fresh, progress_bar=progress_bar)
         fresh = False

@@ -83,11 +83,14 @@ QUICK = Protocol(
 #: 0.45 (zero-shot) to 0.16 within the first episode, and with 3e-5 it rose to 0.66 (seed 0, README).
 #: A shorter window cannot show the paper's late decay (after 30-40 min).
 #: Traversal and screwdriving, two more departures (``task_config``, ``demonstrations``):
-#:   - the actor's std bounded to [0.05, 0.15] (traversal) and [0.01, 0.05] (screwdriving) instead
+#:   - the actor's std bounded to [0.05, 0.15] (traversal) and [0.001, 0.05] (screwdriving) instead
 #:     of [0.1, 0.4]: exploration noise forfeits both rewards. Gaussian noise on the scripted
 #:     rover's actions takes its reward from 0.87 a step to 0.61 at std 0.2 and 0.31 at 0.36 (a
-#:     parked rover earns 0.64), and std 0.005 already stops the scripted screwdriver, whose tip
-#:     must stay inside a 0.5 mm alignment window (``task_baselines.py --returns --action-noise``).
+#:     parked rover earns 0.64). The scripted screwdriver, whose tip must stay inside a 0.5 mm
+#:     alignment window, seats 0.98 of the bolt travel in the examples' envs (10 Hz, 1 cm per
+#:     unit action), 0.97 under noise of std 0.001 and 0.13 under 0.01 (8 worlds, ``python
+#:     examples/scripted_screwdriver.py --seconds 15 --decimation 50 --action-scale 0.01
+#:     --action-noise 0.01 --worlds 8 --seed 12345``).
 #:   - the first 48 K env steps are the scripted controller's (``examples/task_baselines.py``;
 #:     traversal's with noise 0.05, which costs it nothing at 6.25 Hz), trained on at the usual
 #:     ratio: the replay then holds
@@ -97,10 +100,10 @@ QUICK = Protocol(
 #:     On traversal the actor never copies them: it learns in imagination as usual, from replay
 #:     states that include theirs. The cost: the agent is not learned from scratch, as the paper's.
 #:   - screwdriving also clones the demonstrated actions (``scale_bc=1``: the actor's negative
-#:     log-likelihood of them, beside its imagination loss, for as long as they are in the replay):
-#:     without it a 120 K-step run never turned the bolt (its actor's own actions, at the lowest
-#:     std 0.01, are noisier than the scripted controller survives: noise of std 0.001 takes its
-#:     return from 0.71 to 0.01), so imagination alone never found the socket.
+#:     log-likelihood of them, beside its imagination loss, for as long as they are in the replay).
+#:     Without cloning (and at 10 cm per unit action, std at least 0.01) a 120 K-step run never
+#:     turned the bolt: its own actions were far noisier than the scripted controller survives,
+#:     so imagination alone never found the socket.
 #: Reward-free adaptation uses our ``anchored`` freeze: on the shipped orbital agent (which the
 #: failure barely hurts) the paper's ``dynamics`` (KL only) took progress from 0.73 to 0.33 in the
 #: window and made the world model's predictions worse; ``anchored`` lost less (0.64, above
@@ -121,7 +124,7 @@ CPU = Protocol(
     seeds=(0, 1, 2),
     task_config={
         "PlanetaryTraversal-v0": {"actor_min_std": 0.05, "actor_max_std": 0.15},
-        "Screwdriving-v0": {"actor_min_std": 0.01, "actor_max_std": 0.05, "scale_bc": 1.0},
+        "Screwdriving-v0": {"actor_min_std": 0.001, "actor_max_std": 0.05, "scale_bc": 1.0},
     },
     demonstrations={"PlanetaryTraversal-v0": 48_000, "Screwdriving-v0": 48_000},
     demonstration_noise={"PlanetaryTraversal-v0": 0.05},

@@ -6,6 +6,7 @@ tip is inside. On the nominal arm this seats the bolt; with the tool bent by 15 
 real tip lands ~2 cm beside the socket and the bolt never turns.
 
     python examples/scripted_screwdriver.py --worlds 4 --seconds 6
+    python examples/scripted_screwdriver.py --seconds 15 --decimation 50 --action-scale 0.01 --action-noise 0.01
 """
 
 from __future__ import annotations
@@ -65,7 +66,8 @@ class ScriptedScrewdriver:
         preload: how far below the socket floor the TCP is commanded, pressing the bit in [m].
         align_tolerance: horizontal error below which the descent starts [m].
         abort_tolerance: horizontal error above which a descent is abandoned for a new alignment [m].
-        max_step: largest command change per step, metres and radians.
+        max_step: largest command change per step, metres and radians; never more than one unit
+            action (``action_scale``), so that the action sent is the step integrated here.
     """
 
     def __init__(self, action_scale: float = 0.1, hover: float = 0.01, preload: float = 0.002,
@@ -76,7 +78,7 @@ class ScriptedScrewdriver:
         self.preload = preload
         self.align_tolerance = align_tolerance
         self.abort_tolerance = abort_tolerance
-        self.max_step = max_step
+        self.max_step = (min(max_step[0], action_scale), min(max_step[1], action_scale))
         self.target_rot = np.diag([1.0, -1.0, -1.0])  # tool z straight down, like the socket frame
 
     def reset(self, obs: dict[str, np.ndarray], worlds: np.ndarray | None = None) -> None:
@@ -111,14 +113,19 @@ class ScriptedScrewdriver:
         return np.clip(actions, -1.0, 1.0).astype(np.float32)
 
 
-def run(env, steps: int) -> np.ndarray:
-    """Run the scripted controller for ``steps`` env steps from a reset; the final progress per world."""
+def run(env, steps: int, action_noise: float = 0.0, seed: int = 0) -> np.ndarray:
+    """Run the scripted controller for ``steps`` env steps from a reset, with Gaussian noise of std
+    ``action_noise`` on its actions (normalised units); the final progress per world."""
     controller = ScriptedScrewdriver(action_scale=env.get_attr("action_scale")[0])
+    rng = np.random.default_rng(seed)
     obs = env.reset()
     controller.reset(obs)
     progress = np.zeros(env.num_envs)
     for _ in range(steps):
-        obs, _, _, infos = env.step(controller(obs))
+        actions = controller(obs)
+        if action_noise:
+            actions = np.clip(actions + action_noise * rng.standard_normal(actions.shape), -1.0, 1.0)
+        obs, _, _, infos = env.step(actions.astype(np.float32))
         progress = np.array([info["progress"] for info in infos])
     return progress
 
@@ -130,15 +137,20 @@ def main(argv: Sequence[str] | None = None) -> dict[str, np.ndarray]:
     parser.add_argument("--device", default=None)
     parser.add_argument("--no-randomize", action="store_true", help="nominal physics instead of domain randomisation")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--decimation", type=int, help="physics steps per control step (default: the task's 10, 50 Hz)")
+    parser.add_argument("--action-scale", type=float, help="metres and radians per unit action (default: the task's)")
+    parser.add_argument("--action-noise", type=float, default=0.0, help="std of Gaussian noise on the actions")
     args = parser.parse_args(argv)
+    options = {k: v for k, v in (("decimation", args.decimation), ("action_scale", args.action_scale)) if v is not None}
     results = {}
     for degradation in (None, "tool_misalignment"):
         env = make_vec_env("Screwdriving-v0", num_envs=args.worlds, device=args.device, degradation=degradation,
-                           randomize=not args.no_randomize, seed=args.seed)
+                           randomize=not args.no_randomize, seed=args.seed, **options)
         steps = round(args.seconds / env.control_dt)
-        results[degradation or "nominal"] = run(env, steps)
+        results[degradation or "nominal"] = run(env, steps, args.action_noise, args.seed)
         env.close()
-    print(f"scripted screwdriver, {args.worlds} worlds, {args.seconds:g} s: final progress (1 = seated)")
+    print(f"scripted screwdriver, {args.worlds} worlds, {args.seconds:g} s, {options or 'task defaults'}, "
+          f"action noise {args.action_noise:g}: final progress (1 = seated)")
     for name, progress in results.items():
         print(f"  {name:18s} mean {progress.mean():.3f}  min {progress.min():.3f}  max {progress.max():.3f}")
     return results

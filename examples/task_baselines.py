@@ -84,15 +84,17 @@ def noisy_policy(policy: Policy, std: float, seed: int) -> Policy:
     return Policy(act, policy.on_reset)
 
 
-def demonstrator(task_id: str) -> Demonstrator:
+def demonstrator(task_id: str, options: dict[str, Any] | None = None) -> Demonstrator:
     """The scripted controller of ``task_id`` as a ``DreamerV3.learn_from_demonstrations``
-    demonstrator: the screwdriver's per-world state restarts with each world's episode."""
+    demonstrator for envs made with ``options`` (the screwdriver reads their ``action_scale``);
+    the screwdriver's per-world state restarts with each world's episode."""
     if task_id not in TASKS:
         raise ValueError(f"no scripted controller for {task_id!r}; the Newton tasks have one: {sorted(TASKS)}")
     if task_id != "Screwdriving-v0":
         controller = scripted_policy(task_id).act
         return lambda obs, episode_starts: controller(obs)
-    screwdriver = ScriptedScrewdriver()
+    scale = (options or {}).get("action_scale")
+    screwdriver = ScriptedScrewdriver() if scale is None else ScriptedScrewdriver(action_scale=scale)
 
     def act(obs: dict[str, np.ndarray], episode_starts: np.ndarray) -> np.ndarray:
         if episode_starts.all():

@@ -7,6 +7,7 @@ with its failure mode.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import ClassVar
 
 import gymnasium as gym
@@ -84,10 +85,15 @@ DEGRADATIONS = {
 #: so with SRB's IMU alone the angles commanded so far are hidden state (a 220 K-step run at
 #: 6.25 Hz with the IMU alone drove constant actions and turned off its line within 40 s). The
 #: cost: a seized wheel shows in the joint readings, so the failure is easier to see than with
-#: the paper's observations.
+#: the paper's observations. Screwdriving moves its TCP command by 1 cm and 0.01 rad per unit
+#: action (``action_scale=0.01``) instead of 10 cm and 0.1 rad: the scripted screwdriver's steps
+#: (at most 2 mm and 0.03 rad) were 0.02 of the action range, below the 0.01 lowest std the
+#: actor explores with and the ~0.003 error a cloned actor made (teacher-forced, after 3 K
+#: updates): a run at 0.1 never turned the bolt. The cost: 0.01 rad per step at most, so a
+#: tool 0.5 rad off takes 5 s to align; the scripted screwdriver still seats every bolt.
 TASK_OPTIONS: dict[str, dict] = {
     "PlanetaryTraversal-v0": {"decimation": 8, "episode_steps": 750, "proprio": "joints"},
-    "Screwdriving-v0": {"decimation": 50, "episode_steps": 150},
+    "Screwdriving-v0": {"decimation": 50, "episode_steps": 150, "action_scale": 0.01},
 }
 
 #: Task name -> the factor the agents' rewards are multiplied by. Screwdriving-v0 divides its
@@ -116,10 +122,63 @@ class ScaledReward(VecEnvWrapper):
         return obs, rewards * self.scale, dones, infos
 
 
+#: Task name -> observation key -> ``(start, stop, factor)`` spans the agent sees multiplied.
+#: Screwdriving's socket and seat offsets are metres that matter at the millimetre (the tip must
+#: stay in a 0.5 mm window; the bolt travels 3.75 mm) beside tool forces of several newtons, so
+#: the reconstruction loss (MSE on symlog inputs) barely notices a millimetre: the TCP->socket
+#: position is shown in centimetres and the bolt->seated position in millimetres.
+OBSERVATION_SCALES: dict[str, dict[str, tuple[tuple[int, int, float], ...]]] = {
+    "Screwdriving-v0": {"state": ((0, 3, 100.0), (9, 12, 1000.0))},
+}
+
+
+def span_factors(size: int, spans: tuple[tuple[int, int, float], ...]) -> np.ndarray:
+    """Per-entry factors of a ``size``-long observation from ``(start, stop, factor)`` spans."""
+    factor = np.ones(size, np.float32)
+    for start, stop, value in spans:
+        if not (np.isfinite(value) and value > 0) or not 0 <= start < stop <= size:
+            raise ValueError(f"bad observation scale span {(start, stop, value)} for an observation of size {size}")
+        factor[start:stop] = value
+    return factor
+
+
+class ScaledObservation(VecEnvWrapper):
+    """Multiplies spans of Dict observations by fixed factors (``OBSERVATION_SCALES``' form), in
+    every observation the agent sees: resets, steps and the infos' ``terminal_observation``."""
+
+    def __init__(self, venv: VecEnv, spans: dict[str, tuple[tuple[int, int, float], ...]]) -> None:
+        space = venv.observation_space
+        if not isinstance(space, spaces.Dict) or not set(spans) <= set(space.spaces):
+            raise ValueError(f"observation scales for {sorted(spans)} need a Dict observation space with those "
+                             f"keys, got {space}")
+        self.factors = {key: span_factors(space[key].shape[-1], key_spans) for key, key_spans in spans.items()}
+        scaled = spaces.Dict({key: spaces.Box(sub.low * self.factors[key], sub.high * self.factors[key], sub.shape,
+                                              sub.dtype) if key in self.factors else sub
+                              for key, sub in space.spaces.items()})
+        super().__init__(venv, observation_space=scaled)
+
+    def scale(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {k: v * self.factors[k] if k in self.factors else v for k, v in obs.items()}
+
+    def unscale(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The task's own observations back from scaled ones (for a controller written for them)."""
+        return {k: v / self.factors[k] if k in self.factors else v for k, v in obs.items()}
+
+    def reset(self):
+        return self.scale(self.venv.reset())
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        for info in infos:
+            if "terminal_observation" in info:
+                info["terminal_observation"] = self.scale(info["terminal_observation"])
+        return self.scale(obs), rewards, dones, infos
+
+
 def make_env(task: str, broken: bool, num_envs: int = 1, seed: int | None = None,
              randomize: bool = True, device: str | None = None) -> VecEnv:
     """``num_envs`` worlds of ``task`` with its ``TASK_OPTIONS``, its failure mode when ``broken``,
-    rewards scaled by ``REWARD_SCALES``.
+    rewards scaled by ``REWARD_SCALES`` and observations by ``OBSERVATION_SCALES``.
 
     Tasks are randomised (pre-training) unless ``randomize`` is False; the paper adapts on
     one nominal-physics world, so examples pass ``randomize=False`` with ``broken=True``.
@@ -135,4 +194,20 @@ def make_env(task: str, broken: bool, num_envs: int = 1, seed: int | None = None
 
     env = make_vec_env(task, num_envs=num_envs, device=device, seed=seed, randomize=randomize,
                        degradation=DEGRADATIONS[task] if broken else None, **TASK_OPTIONS.get(task, {}))
+    if task in OBSERVATION_SCALES:
+        env = ScaledObservation(env, OBSERVATION_SCALES[task])
     return ScaledReward(env, REWARD_SCALES[task]) if task in REWARD_SCALES else env
+
+
+def in_task_units(demonstrator: Callable, task: str) -> Callable:
+    """``demonstrator(obs, episode_starts)``, written for the task's own observations, acting on
+    the examples' (scaled by ``OBSERVATION_SCALES``)."""
+    spans = OBSERVATION_SCALES.get(task)
+    if spans is None:
+        return demonstrator
+
+    def act(obs: dict[str, np.ndarray], episode_starts: np.ndarray) -> np.ndarray:
+        own = {k: v / span_factors(v.shape[-1], spans[k]) if k in spans else v for k, v in obs.items()}
+        return demonstrator(own, episode_starts)
+
+    return act

@@ -55,11 +55,13 @@ class FreezePolicy:
 
     @classmethod
     def preset(cls, name: str) -> "FreezePolicy":
-        """``"dynamics"`` (the paper), ``"anchored"``, ``"dynamics+continue"`` or ``"all"``.
+        """``"dynamics"`` (the paper), ``"anchored"``, ``"dynamics+continue"``, ``"all"`` or ``"none"``.
 
         ``"anchored"`` (ours) trains the paper's parts on the KL plus the reconstruction loss
         through the frozen decoder. It needs no reward; it keeps the sequence model's state
         readable by the frozen heads, which the KL alone lets drift (see the README).
+        ``"none"`` keeps the whole world model as pre-trained, so only the actor-critic retrains:
+        the control that shows what updating the world model adds.
         """
         dynamics = ("rssm.sequence_model", "rssm.dynamics_predictor")
         presets = {
@@ -67,6 +69,7 @@ class FreezePolicy:
             "anchored": cls(dynamics, {**KL_LOSSES, "rec": 1.0}),
             "dynamics+continue": cls(dynamics + ("continue_head",), {**KL_LOSSES, "con": 1.0}),
             "all": cls(WorldModel.PARTS, {**KL_LOSSES, "rec": 1.0, "rew": 1.0, "con": 1.0}),
+            "none": cls((), {}),
         }
         if name not in presets:
             raise ValueError(f"unknown freeze preset {name!r}; choose one of {sorted(presets)}")

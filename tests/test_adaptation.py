@@ -64,6 +64,8 @@ CASES = {
     "reward-free all": ("reward_free_adapt", "all"),
     "reward-free custom": ("reward_free_adapt", FreezePolicy(("rssm.sequence_model",), {"dyn": 1.0})),
     "privileged all": ("adapt", "all"),
+    "reward-free none": ("reward_free_adapt", "none"),
+    "privileged none": ("adapt", "none"),
 }
 
 

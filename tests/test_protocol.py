@@ -13,14 +13,15 @@ import pytest
 EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
 sys.path.insert(0, str(EXAMPLES))
 from protocol import CPU  # noqa: E402
-from scripted_screwdriver import ScriptedScrewdriver  # noqa: E402
+from scripted_screwdriver import ScriptedScrewdriver, rotvec_to_matrix  # noqa: E402
 from task_baselines import demonstrator, noisy_policy, zero_policy  # noqa: E402
-from tasks import TASK_OPTIONS, make_env  # noqa: E402
+from tasks import OBSERVATION_SCALES, TASK_OPTIONS, ScaledObservation, in_task_units, make_env  # noqa: E402
 
 
 def test_model_for_puts_the_task_config_over_the_protocols():
     screwdriving = CPU.model_for("Screwdriving-v0")
-    assert screwdriving["config"]["actor_min_std"] == 0.01 and screwdriving["config"]["actor_max_std"] == 0.05
+    assert screwdriving["config"]["actor_min_std"] == 0.001 and screwdriving["config"]["actor_max_std"] == 0.05
+    assert screwdriving["config"]["scale_bc"] == 1.0 and "scale_bc" not in CPU.model_for("PlanetaryTraversal-v0")["config"]
     assert screwdriving["config"]["imag_last"] == CPU.model["config"]["imag_last"]
     assert CPU.model_for("OrbitalNavigation-v0") == CPU.model  # the shipped agent's settings
     assert CPU.model["config"]["actor_max_std"] == 0.4  # model_for copies; the protocol is untouched
@@ -96,7 +97,8 @@ def test_pretrain_starts_with_the_scripted_demonstrations_then_lets_the_actor_ac
     assert shown[:, :100].all() and not shown[:, 100:].any()
     assert run.latest().metadata == {"task": "Screwdriving-v0", "envs": 2, "seed": 0, "broken": False,
                                      "options": TASK_OPTIONS["Screwdriving-v0"], "demonstrations": 200,
-                                     "model": protocol.model_for("Screwdriving-v0")}
+                                     "model": protocol.model_for("Screwdriving-v0"), "reward_scale": 15_000.0,
+                                     "observation_scales": {"state": [[0, 3, 100.0], [9, 12, 1000.0]]}}
     resumed = pretrain(protocol, "Screwdriving-v0", steps=400, num_envs=2, seed=0, run=run, resume_run=True)
     bit = resumed.replay_buffer.data["action"][:, :50, 6].abs().cpu().numpy()
     assert resumed.num_timesteps == 400 and (bit == 1.0).all()  # no replay in the checkpoint: shown again
@@ -108,3 +110,59 @@ def test_pretrain_starts_with_the_scripted_demonstrations_then_lets_the_actor_ac
 def test_demonstrator_of_a_task_without_a_scripted_controller_is_refused():
     with pytest.raises(ValueError, match="no scripted controller for 'PointReach'"):
         demonstrator("PointReach")
+
+
+def test_screwdriver_steps_stay_within_one_unit_action():
+    """With a small ``action_scale`` the step limits shrink to one unit action, so the clipped
+    action sent is the step the controller integrates into its copy of the command."""
+    screwdriver = ScriptedScrewdriver(action_scale=0.01)
+    assert screwdriver.max_step == (0.002, 0.01)
+    obs = screwdriver_obs(2, 0.0)
+    screwdriver.reset(obs)
+    before_pos, before_rot = screwdriver.cmd_pos.copy(), screwdriver.cmd_rot.copy()
+    actions = screwdriver(obs)
+    np.testing.assert_allclose(actions[:, 0:3] * 0.01, screwdriver.cmd_pos - before_pos, atol=1e-7)
+    rotated = rotvec_to_matrix(actions[:, 3:6].astype(np.float64) * 0.01) @ before_rot
+    np.testing.assert_allclose(rotated, screwdriver.cmd_rot, atol=1e-6)
+
+
+def test_screwdriving_demonstrator_seats_the_bolt_in_the_examples_envs():
+    """The demonstrator acts in the examples' action units (``TASK_OPTIONS``' action_scale) on
+    their scaled observations (``OBSERVATION_SCALES``)."""
+    task = "Screwdriving-v0"
+    env = make_env(task, broken=False, num_envs=2, seed=0, device="cpu")
+    act = in_task_units(demonstrator(task, TASK_OPTIONS[task]), task)
+    obs, starts = env.reset(), np.ones(2, dtype=bool)
+    for _ in range(env.task.config.episode_steps - 1):
+        obs, _, starts, infos = env.step(act(obs, starts))
+    assert [info["progress"] for info in infos] == [1.0, 1.0]
+    env.close()
+
+
+def test_screwdriving_observations_are_scaled_everywhere_the_agent_sees_them():
+    """Resets, steps and terminal observations carry the socket offset in cm and the seat offset
+    in mm; unscaling gives the task's own observations back."""
+    from newton_tasks import make_vec_env
+
+    task = "Screwdriving-v0"
+    options = {**TASK_OPTIONS[task], "episode_steps": 2}
+    raw = make_vec_env(task, num_envs=2, device="cpu", seed=3, **options)
+    scaled = ScaledObservation(make_vec_env(task, num_envs=2, device="cpu", seed=3, **options),
+                               OBSERVATION_SCALES[task])
+    factor = np.ones(24, np.float32)
+    factor[0:3], factor[9:12] = 100.0, 1000.0
+    np.testing.assert_allclose(scaled.reset()["state"], raw.reset()["state"] * factor, rtol=1e-6)
+    for _ in range(2):
+        action = np.zeros((2, 7), np.float32)
+        (obs, _, dones, infos), (raw_obs, _, _, raw_infos) = scaled.step(action), raw.step(action)
+        np.testing.assert_allclose(obs["state"], raw_obs["state"] * factor, rtol=1e-6)
+        np.testing.assert_allclose(scaled.unscale(obs)["state"], raw_obs["state"], rtol=1e-6)
+    assert dones.all()
+    np.testing.assert_allclose(infos[0]["terminal_observation"]["state"],
+                               raw_infos[0]["terminal_observation"]["state"] * factor, rtol=1e-6)
+    np.testing.assert_allclose(obs["proprio"], raw_obs["proprio"])
+    assert scaled.observation_space["state"].shape == (24,)
+    with pytest.raises(ValueError, match="bad observation scale span"):
+        ScaledObservation(raw, {"state": ((0, 30, 2.0),)})
+    raw.close()
+    scaled.close()
