@@ -1,0 +1,31 @@
+"""``examples/diagnose_reward.py``: the frozen reward head's reading beside the real reward, on
+the shipped PointReach agent."""
+
+from __future__ import annotations
+
+import pathlib
+import sys
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "examples"))
+
+from adapt import CHECKPOINTS  # noqa: E402
+from diagnose_reward import reward_reading  # noqa: E402
+
+
+def test_reward_head_reading_tracks_the_nominal_robot_and_shows_the_broken_one():
+    def read(broken: bool, still: bool) -> dict[str, float]:
+        return reward_reading(CHECKPOINTS / "PointReach.zip", "PointReach", broken, still, worlds=4, steps=60, seed=0)
+
+    nominal, still = read(False, False), read(False, True)
+    assert abs(nominal["predicted"] - nominal["reward"]) < 0.05 and nominal["gap"] < 0.15  # measured 0.011, 0.073
+    assert still == read(True, True)  # a still point does not use its (reversed) motor
+    broken = read(True, False)
+    assert broken["reward"] < still["reward"] - 1.0 and broken["progress"] < 0.2  # it drives away
+
+
+def test_adaptation_env_is_the_broken_robot_unless_asked_for_the_nominal_one():
+    from adapt import adaptation_env
+
+    for broken, gain in ((True, -0.3), (False, 0.3)):
+        env = adaptation_env("PointReach", seed=0, broken=broken)
+        assert env.num_envs == 1 and env.get_attr("gain")[0] == gain and not env.get_attr("randomize")[0]
