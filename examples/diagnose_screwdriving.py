@@ -1,0 +1,93 @@
+"""How close a screwdriving agent's actor is to the scripted screwdriver it is shown, and how near
+the socket its own actions bring the tool.
+
+    python examples/diagnose_screwdriving.py examples/checkpoints/in_progress/Screwdriving-v0_cpu/step_000000120000/model.zip
+
+Two runs on the same ``--worlds`` randomised worlds (seed 12345, the evaluation worlds of
+``pretrain.py``), in the examples' envs (``examples/tasks.make_env``):
+
+- *teacher-forced*: the scripted screwdriver acts; the agent's posterior follows the observations
+  and the scripted actions, and its deterministic action is compared with the scripted one at
+  every step (mean absolute gap per action dimension, beside the mean scripted action);
+- *closed loop*: the agent acts (deterministic policy); the printed distance is the nominal TCP's
+  to the socket mouth at a few times of the episode, with the final progress.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+import numpy as np
+import torch
+from task_baselines import demonstrator
+from tasks import OBSERVATION_SCALES, TASK_OPTIONS, in_task_units, make_env
+
+from sb3_dreamer import DreamerV3
+
+TASK = "Screwdriving-v0"
+EVAL_SEED = 12345
+
+
+def socket_distance(obs: dict[str, np.ndarray]) -> np.ndarray:
+    """Distance [m] from the nominal TCP to the socket, from the scaled ``state`` observation."""
+    (start, stop, factor), *_ = OBSERVATION_SCALES[TASK]["state"]
+    return np.linalg.norm(obs["state"][:, start:stop] / factor, axis=1)
+
+
+def teacher_forced_gap(model: DreamerV3, worlds: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean |agent - scripted| and mean |scripted| per action dimension, and the scripted
+    controller's final progress per world, over one episode with the scripted controller acting."""
+    env = make_env(TASK, broken=False, num_envs=worlds, seed=EVAL_SEED)
+    policy = model.policy
+    act = in_task_units(demonstrator(TASK, TASK_OPTIONS[TASK]), TASK)
+    obs, starts = env.reset(), np.ones(worlds, dtype=bool)
+    latent = policy.world_model.rssm.initial(worlds, model.device)
+    previous = torch.zeros(worlds, policy.action_dim, device=model.device)
+    gaps, sizes = [], []
+    for _ in range(env.get_attr("episode_steps")[0] - 1):
+        shown = act(obs, starts)
+        action = torch.as_tensor(policy.from_env_action(shown), device=model.device)
+        with torch.no_grad():
+            latent = policy.observe(policy.obs_as_tensors(obs), latent, previous, torch.as_tensor(starts))
+            agent = policy.behavior.actor.sample(latent.features(), deterministic=True)
+        gaps.append((agent - action).abs().cpu().numpy())
+        sizes.append(action.abs().cpu().numpy())
+        previous = action
+        obs, _, starts, infos = env.step(shown)
+    env.close()
+    progress = np.array([info["progress"] for info in infos])
+    return np.concatenate(gaps).mean(0), np.concatenate(sizes).mean(0), progress
+
+
+def closed_loop(model: DreamerV3, worlds: int, times: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Mean TCP-socket distance [m] at each step in ``times`` and final progress per world, the agent acting."""
+    env = make_env(TASK, broken=False, num_envs=worlds, seed=EVAL_SEED)
+    obs, state, starts = env.reset(), None, np.ones(worlds, dtype=bool)
+    distances = []
+    for _ in range(env.get_attr("episode_steps")[0] - 1):
+        action, state = model.predict(obs, state, starts, deterministic=True)
+        obs, _, starts, infos = env.step(action)
+        distances.append(socket_distance(obs).mean())
+    env.close()
+    return np.array(distances)[list(times)], np.array([info["progress"] for info in infos])
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("checkpoint", type=pathlib.Path, help="a Screwdriving-v0 agent trained in the examples' envs")
+    parser.add_argument("--worlds", type=int, default=4)
+    args = parser.parse_args(argv)
+    model = DreamerV3.load(args.checkpoint, device="cpu")
+    gap, size, scripted = teacher_forced_gap(model, args.worlds)
+    np.set_printoptions(precision=4, suppress=True)
+    print(f"teacher-forced, {args.worlds} worlds: mean |agent - scripted| per action {gap}")
+    print(f"                          mean |scripted| per action {size}  (scripted final progress {scripted.mean():.3f})")
+    times = (0, 10, 30, 60, 100, 148)
+    distance, progress = closed_loop(model, args.worlds, times)
+    print("closed loop: TCP-socket distance [mm] at steps " + ", ".join(f"{t}: {d * 1000:.1f}" for t, d in zip(times, distance))
+          + f"; final progress {progress.mean():.3f}")
+
+
+if __name__ == "__main__":
+    main()
