@@ -51,10 +51,11 @@ def evaluation_env(task: str, broken: bool, seed: int, device: str = "auto") -> 
 
 
 def adapt(model: DreamerV3, env, protocol: Protocol, mode: str, minutes: float | None = None,
-          progress_bar: bool = False, freeze: str | None = None) -> ProgressCallback:
+          progress_bar: bool = False, freeze: str | None = None, policy_anchor: float = 0.0) -> ProgressCallback:
     """Run ``mode`` adaptation for ``minutes`` of interaction; returns the progress it recorded.
 
-    ``freeze`` defaults to the protocol's for reward-free adaptation and ``"all"`` for privileged.
+    ``freeze`` defaults to the protocol's for reward-free adaptation and ``"all"`` for privileged;
+    ``policy_anchor`` is ``reward_free_adapt``'s (0: none, as the paper).
     """
     if mode not in MODES:
         raise ValueError(f"unknown adaptation mode {mode!r}; choose one of {MODES}")
@@ -63,7 +64,8 @@ def adapt(model: DreamerV3, env, protocol: Protocol, mode: str, minutes: float |
     progress = ProgressCallback()
     method(env, minutes=minutes or protocol.minutes, train_ratio=protocol.train_ratio, freeze=freeze,
            world_model_lr=protocol.world_model_lr, actor_critic_lr=protocol.actor_critic_lr,
-           action_noise=protocol.action_noise, callback=progress, progress_bar=progress_bar)
+           action_noise=protocol.action_noise, policy_anchor=policy_anchor, callback=progress,
+           progress_bar=progress_bar)
     return progress
 
 
@@ -77,6 +79,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--minutes", type=float, help="interaction time (default: the preset's)")
     parser.add_argument("--freeze", help="FreezePolicy preset (default: the preset's for reward-free, all for privileged)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--policy-anchor", type=float, default=0.0,
+                        help="weight of the KL from the pre-trained actor on imagined states (default 0: none)")
     parser.add_argument("--nominal", action="store_true",
                         help="adapt on the nominal robot instead: a control for what retraining alone does")
     parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes before and after")
@@ -91,7 +95,7 @@ def main(argv: list[str] | None = None) -> None:
                                      broken=not args.nominal)
     before = evaluate_progress(model, env, args.episodes)
     start = time.perf_counter()
-    progress = adapt(model, env, protocol, args.mode, args.minutes, args.progress_bar, args.freeze)
+    progress = adapt(model, env, protocol, args.mode, args.minutes, args.progress_bar, args.freeze, args.policy_anchor)
     elapsed = time.perf_counter() - start
     after = evaluate_progress(model, env, args.episodes)
     minutes = args.minutes or protocol.minutes

@@ -11,7 +11,9 @@ from torch import nn
 from sb3_dreamer.distributions import (
     bounded_normal_params,
     categorical_entropy,
+    categorical_kl,
     normal_entropy,
+    normal_kl,
     normal_log_prob,
     sample_onehot,
     twohot_loss,
@@ -53,6 +55,14 @@ class Actor(nn.Module):
                 return nn.functional.one_hot(a.argmax(-1), self.action_dim).float()
             return sample_onehot(a).detach()
         return a if deterministic else a + b * torch.randn_like(a)
+
+    def kl_to(self, anchor: "Actor", features: torch.Tensor) -> torch.Tensor:
+        """KL(pi(. | s) || anchor(. | s)) per state: how far this actor's action distribution has
+        moved from ``anchor``'s (no gradient reaches ``anchor``)."""
+        a, b = self._params(features)
+        with torch.no_grad():
+            a0, b0 = anchor._params(features)
+        return categorical_kl(a, a0) if self.discrete else normal_kl(a, b, a0, b0)
 
     def log_prob_entropy(self, features: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         a, b = self._params(features)

@@ -34,7 +34,7 @@ import torch
 import torch.distributed as dist
 from stable_baselines3.common.logger import Logger
 
-from sb3_dreamer.behavior import ReturnNormalizer
+from sb3_dreamer.behavior import Actor, ReturnNormalizer
 from sb3_dreamer.dreamer import DreamerV3
 from sb3_dreamer.policies import DreamerPolicy
 from sb3_dreamer.replay import SequenceReplay
@@ -147,8 +147,9 @@ class DataParallelUpdate(DreamerUpdate):
     """
 
     def __init__(self, policy: DreamerPolicy, optimizer: torch.optim.Optimizer, scales: LossScales, world_size: int,
-                 cuda_graph: bool | None = None, amp: bool | None = None, compile: bool | None = None) -> None:
-        super().__init__(policy, optimizer, scales, cuda_graph=cuda_graph, amp=amp, compile=compile)
+                 cuda_graph: bool | None = None, amp: bool | None = None, compile: bool | None = None,
+                 anchor: Actor | None = None) -> None:
+        super().__init__(policy, optimizer, scales, cuda_graph=cuda_graph, amp=amp, compile=compile, anchor=anchor)
         self.world_size = world_size
 
     def _reduce_gradients(self) -> None:
@@ -221,12 +222,13 @@ class DataParallelDreamerV3(DreamerV3):
             self.seed += self._rank
         self._host = _host_group() if self._world > 1 else None
 
-    def _make_updater(self, optimizer: torch.optim.Optimizer, scales: LossScales) -> DreamerUpdate:
+    def _make_updater(self, optimizer: torch.optim.Optimizer, scales: LossScales,
+                      anchor: Actor | None = None) -> DreamerUpdate:
         """Across ranks, the update that averages gradients; alone, the plain one."""
         if self._world == 1:
-            return super()._make_updater(optimizer, scales)
+            return super()._make_updater(optimizer, scales, anchor)
         return DataParallelUpdate(self.policy, optimizer, scales, self._world, cuda_graph=self.cuda_graph,
-                                  amp=self.amp, compile=self.compile)
+                                  amp=self.amp, compile=self.compile, anchor=anchor)
 
     def _make_parallel(self) -> None:
         """Swap in the gathering normaliser, broadcast rank 0's state (the update is

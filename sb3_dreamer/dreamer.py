@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import io
 import pathlib
@@ -21,6 +22,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_dreamer import files
 from sb3_dreamer.adaptation import FreezePolicy, RewardFreeVecEnv, steps_for
+from sb3_dreamer.behavior import Actor
 from sb3_dreamer.policies import DreamerPolicy, MlpPolicy, MultiInputPolicy, RecurrentState
 from sb3_dreamer.replay import SequenceReplay
 from sb3_dreamer.update import DreamerUpdate, LossScales
@@ -150,11 +152,12 @@ class DreamerV3(BaseAlgorithm):
         self._reset_acting_state(self.n_envs)
         self._train_metrics: dict[str, torch.Tensor] = {}
 
-    def _make_updater(self, optimizer: torch.optim.Optimizer, scales: LossScales) -> DreamerUpdate:
-        """The update step on ``optimizer`` and ``scales``, with this model's CUDA-graph, autocast
-        and compile switches."""
+    def _make_updater(self, optimizer: torch.optim.Optimizer, scales: LossScales,
+                      anchor: Actor | None = None) -> DreamerUpdate:
+        """The update step on ``optimizer`` and ``scales`` (``anchor``: the actor ``scales.anchor``
+        measures the KL from), with this model's CUDA-graph, autocast and compile switches."""
         return DreamerUpdate(self.policy, optimizer, scales, cuda_graph=self.cuda_graph, amp=self.amp,
-                             compile=self.compile)
+                             compile=self.compile, anchor=anchor)
 
     def _make_replay(self, n_envs: int, with_reward: bool = True) -> SequenceReplay:
         return SequenceReplay(**self._replay_arguments(n_envs, with_reward, self.buffer_size))
@@ -417,6 +420,7 @@ class DreamerV3(BaseAlgorithm):
         world_model_lr: float = 4e-6,
         actor_critic_lr: float | None = None,
         action_noise: float = 0.02,
+        policy_anchor: float = 0.0,
         callback: MaybeCallback = None,
         progress_bar: bool = False,
         log_interval: int | None = 4,
@@ -430,13 +434,14 @@ class DreamerV3(BaseAlgorithm):
         train, at ``world_model_lr``, on its losses; the actor-critic retrains in imagination on
         the frozen reward head at ``train_ratio``, at ``actor_critic_lr`` (default: the model's
         ``learning_rate``); Gaussian ``action_noise`` is added to the normalised actions while
-        collecting.
+        collecting. ``policy_anchor`` (ours; 0, the paper's, leaves it out) weighs a KL from the
+        actor adaptation started with, on the imagined states, so the retrained actor stays near it.
         """
         check_adaptation_arguments(minutes, steps, train_ratio, world_model_lr, actor_critic_lr, action_noise,
-                                   log_interval, tb_log_name)
+                                   policy_anchor, log_interval, tb_log_name)
         policy = FreezePolicy.resolve(freeze).without_reward()
         return self._adapt(env, minutes, steps, train_ratio, policy, world_model_lr, actor_critic_lr, action_noise,
-                           callback, progress_bar, log_interval, tb_log_name, reward_free=True)
+                           policy_anchor, callback, progress_bar, log_interval, tb_log_name, reward_free=True)
 
     def adapt(
         self: SelfDreamerV3,
@@ -449,6 +454,7 @@ class DreamerV3(BaseAlgorithm):
         world_model_lr: float = 4e-6,
         actor_critic_lr: float | None = None,
         action_noise: float = 0.02,
+        policy_anchor: float = 0.0,
         callback: MaybeCallback = None,
         progress_bar: bool = False,
         log_interval: int | None = 4,
@@ -457,13 +463,13 @@ class DreamerV3(BaseAlgorithm):
         """The privileged baseline: the same loop as :meth:`reward_free_adapt`, with rewards and
         (by default) the whole world model trainable at the reduced learning rate."""
         check_adaptation_arguments(minutes, steps, train_ratio, world_model_lr, actor_critic_lr, action_noise,
-                                   log_interval, tb_log_name)
+                                   policy_anchor, log_interval, tb_log_name)
         return self._adapt(env, minutes, steps, train_ratio, FreezePolicy.resolve(freeze), world_model_lr,
-                           actor_critic_lr, action_noise, callback, progress_bar, log_interval, tb_log_name,
-                           reward_free=False)
+                           actor_critic_lr, action_noise, policy_anchor, callback, progress_bar, log_interval,
+                           tb_log_name, reward_free=False)
 
     def _adapt(self, env, minutes, steps, train_ratio, freeze: FreezePolicy, world_model_lr, actor_critic_lr,
-               action_noise, callback, progress_bar, log_interval, tb_log_name, reward_free: bool):
+               action_noise, policy_anchor, callback, progress_bar, log_interval, tb_log_name, reward_free: bool):
         venv = self._wrap_env(env, self.verbose)
         check_for_correct_spaces(venv, self.observation_space, self.action_space)
         if reward_free:
@@ -484,8 +490,10 @@ class DreamerV3(BaseAlgorithm):
         scales = LossScales.from_config(policy)
         world_scales = {k: freeze.losses.get(k, 0.0) for k in scales.world_model()}
         # Adaptation replays hold no demonstrations, so there is nothing to clone.
-        scales = dataclasses.replace(scales, **world_scales, repval=0.0 if reward_free else scales.repval, bc=0.0)
-        updater = self._make_updater(optimizer, scales)
+        scales = dataclasses.replace(scales, **world_scales, repval=0.0 if reward_free else scales.repval, bc=0.0,
+                                     anchor=policy_anchor)
+        anchor = copy.deepcopy(policy.behavior.actor).requires_grad_(False) if policy_anchor else None
+        updater = self._make_updater(optimizer, scales, anchor)
         saved = {name: self.__dict__[name] for name in self._RUN_STATE if name in self.__dict__}
         self.env, self.n_envs, self._last_obs, self._update_credit = venv, venv.num_envs, None, 0.0
         try:

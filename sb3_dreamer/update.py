@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import torch
 
+from sb3_dreamer.behavior import Actor
 from sb3_dreamer.policies import DreamerPolicy
 from sb3_dreamer.world_model import Latent
 
@@ -36,6 +37,7 @@ class LossScales:
     value: float = 1.0
     repval: float = 0.3
     bc: float = 0.0
+    anchor: float = 0.0
 
     @classmethod
     def from_config(cls, policy: DreamerPolicy) -> "LossScales":
@@ -47,8 +49,10 @@ class LossScales:
         return {"rec": self.rec, "rew": self.rew, "con": self.con, "dyn": self.dyn, "rep": self.rep}
 
 
-def dreamer_loss(policy: DreamerPolicy, batch: dict[str, torch.Tensor], scales: LossScales):
-    """Total loss, the posterior latents of the trained steps, and metrics."""
+def dreamer_loss(policy: DreamerPolicy, batch: dict[str, torch.Tensor], scales: LossScales,
+                 anchor: Actor | None = None):
+    """Total loss, the posterior latents of the trained steps, and metrics; with ``scales.anchor``,
+    the actor also pays that weight times its KL from ``anchor`` on the imagined states."""
     cfg = policy.config
     wm, behavior = policy.world_model, policy.behavior
     size = policy.model_size
@@ -67,6 +71,10 @@ def dreamer_loss(policy: DreamerPolicy, batch: dict[str, torch.Tensor], scales: 
     total = out.loss + scales.policy * actor_loss.mean() + scales.value * critic_loss.mean()
     metrics.update(out.metrics)
     metrics.update(loss_policy=actor_loss.detach().mean(), loss_value=critic_loss.detach().mean())
+    if scales.anchor:
+        kl = behavior.actor.kl_to(anchor, feats[:, :-1]).mean()
+        total = total + scales.anchor * kl
+        metrics["loss_anchor"] = kl.detach()
     if scales.repval and "reward" in seq:
         repval = behavior.replay_loss(
             post.features()[:, -K:],
@@ -96,8 +104,12 @@ class DreamerUpdate:
         cuda_graph: bool | None = None,
         amp: bool | None = None,
         compile: bool | None = None,
+        anchor: Actor | None = None,
     ) -> None:
         on_cuda = policy.device.type == "cuda"
+        if scales.anchor and anchor is None:
+            raise ValueError("scales.anchor needs the anchor actor to measure the KL from")
+        self.anchor = anchor
         self.policy = policy
         self.optimizer = optimizer
         self.scales = scales
@@ -117,7 +129,7 @@ class DreamerUpdate:
         # Autocast's weight-cast cache would hold tensors from outside the graph's memory pool.
         with torch.autocast(self.policy.device.type, dtype=torch.bfloat16, enabled=self.amp,
                             cache_enabled=not self.cuda_graph):
-            loss, post, metrics = dreamer_loss(self.policy, batch, self.scales)
+            loss, post, metrics = dreamer_loss(self.policy, batch, self.scales, self.anchor)
         loss.backward()
         self._reduce_gradients()
         self.optimizer.step()

@@ -176,7 +176,7 @@ def check_learn_arguments(total_timesteps: Any, log_interval: Any, tb_log_name: 
 
 
 def check_adaptation_arguments(minutes: Any, steps: Any, train_ratio: Any, world_model_lr: Any,
-                               actor_critic_lr: Any, action_noise: Any, log_interval: Any,
+                               actor_critic_lr: Any, action_noise: Any, policy_anchor: Any, log_interval: Any,
                                tb_log_name: Any) -> None:
     """``reward_free_adapt``'s and ``adapt``'s arguments (``freeze`` is checked by FreezePolicy)."""
     if steps is None:
@@ -188,4 +188,5 @@ def check_adaptation_arguments(minutes: Any, steps: Any, train_ratio: Any, world
     if actor_critic_lr is not None:
         check_real("actor_critic_lr", actor_critic_lr, 0.0, low_open=True)
     check_real("action_noise", action_noise, 0.0)
+    check_real("policy_anchor", policy_anchor, 0.0)
     check_learn_arguments(0, log_interval, tb_log_name)

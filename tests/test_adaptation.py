@@ -52,6 +52,18 @@ class GrabOptimizer(BaseCallback):
         return True
 
 
+class GrabMetrics(BaseCallback):
+    """The names of the metrics the adaptation's updates reported."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.names: set[str] = set()
+
+    def _on_step(self) -> bool:
+        self.names |= set(self.model._train_metrics)
+        return True
+
+
 def _world_model_params(model: DreamerV3, parts) -> dict[str, torch.Tensor]:
     wm = model.policy.world_model
     return {f"{part}.{n}": p.detach().clone() for part in parts for n, p in wm.get_submodule(part).named_parameters()}
@@ -113,6 +125,53 @@ def test_actor_critic_lr_sets_the_behaviour_rate_and_leaves_the_model_rate(pretr
              if {id(p) for p in group["params"]} <= behavior}
     assert rates == {1e-6}
     assert model.learning_rate != 1e-6  # the override is for this adaptation only
+
+
+def _visited_features(model: DreamerV3, env, steps: int) -> torch.Tensor:
+    """Posterior features of the states ``model``'s policy visits on ``env``, one per step."""
+    obs, state, feats = env.reset(seed=0)[0], None, []
+    for _ in range(steps):
+        action, state = model.predict(obs[None], state, deterministic=True)
+        feats.append(torch.cat([torch.as_tensor(state[1]), torch.as_tensor(state[0])], -1))
+        obs, _, terminated, truncated, _ = env.step(action[0])
+        if terminated or truncated:
+            obs, state = env.reset()[0], None
+    return torch.cat(feats)
+
+
+def test_policy_anchor_keeps_the_actor_near_the_one_adaptation_started_from(pretrained_path):
+    """With a strong anchor the retrained actor's actions move far less from the pre-trained ones
+    than without; the anchor's KL is reported and no anchor leaves the update as it was."""
+    feats = None
+    moved = {}
+    for weight in (0.0, 100.0):
+        model = _load(pretrained_path, PointReach())
+        actor = model.policy.actor
+        if feats is None:
+            feats = _visited_features(model, PointReach(), 100)
+        before = actor.sample(feats, deterministic=True).detach()
+        grab = GrabMetrics()
+        model.reward_free_adapt(PointReach(), freeze="anchored", policy_anchor=weight, callback=grab,
+                                **{**ADAPT, "steps": 200})
+        moved[weight] = float((actor.sample(feats, deterministic=True) - before).abs().mean())
+        assert ("loss_anchor" in grab.names) == bool(weight)
+    assert moved[100.0] < 0.1 * moved[0.0], moved  # measured: 0.001 against 0.72
+
+
+def test_actor_kl_is_zero_to_itself_and_matches_the_gaussian_formula(pretrained_path):
+    import copy
+
+    model = _load(pretrained_path, PointReach())
+    actor = model.policy.actor
+    feats = torch.randn(64, model.policy.world_model.feat_dim)
+    torch.testing.assert_close(actor.kl_to(copy.deepcopy(actor), feats), torch.zeros(64), atol=1e-6, rtol=0)
+    other = copy.deepcopy(actor)
+    with torch.no_grad():
+        for p in other.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    (m, s), (m0, s0) = actor._params(feats), other._params(feats)
+    expected = torch.distributions.kl_divergence(torch.distributions.Normal(m, s), torch.distributions.Normal(m0, s0))
+    torch.testing.assert_close(actor.kl_to(other, feats), expected.sum(-1), rtol=1e-5, atol=1e-6)
 
 
 class Poison:

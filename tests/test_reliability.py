@@ -178,6 +178,7 @@ BAD_ADAPTATION = [
     ({"minutes": math.inf}, "minutes=inf"),
     ({"action_noise": -0.1}, "action_noise=-0.1"),
     ({"action_noise": math.nan}, "action_noise=nan"),
+    ({"policy_anchor": -1.0}, "policy_anchor=-1.0"),
     ({"steps": 0}, "steps=0"),
     ({"log_interval": 0}, "log_interval=0"),
     ({"freeze": ("rssm.sequence_model",)}, "freeze=.* must be a preset name or a FreezePolicy"),
