@@ -102,7 +102,8 @@ def main(argv: list[str] | None = None) -> None:
     robot = "the nominal robot" if args.nominal else DEGRADATIONS[task]
     print(f"{task} with {robot}, {args.mode} adaptation for {minutes:g} minutes "
           f"({progress.num_timesteps} steps, {elapsed:.0f} s)")
-    print(f"  {progress.tracker.metric} {'before' if args.nominal else 'zero-shot'} {before.mean():.3f} +- {before.std():.3f}")
+    label = "before" if args.nominal else "zero-shot"
+    print(f"  {progress.tracker.metric} {label} {before.mean():.3f} +- {before.std():.3f}")
     print(f"  {progress.tracker.metric} adapted   {after.mean():.3f} +- {after.std():.3f}")
     if args.out:
         model.save(args.out)

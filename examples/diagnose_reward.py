@@ -66,7 +66,8 @@ def main(argv: list[str] | None = None) -> dict[tuple[bool, bool], dict[str, flo
     args = parser.parse_args(argv)
     checkpoint = args.checkpoint or CHECKPOINTS / f"{args.task}.zip"
     results = {}
-    print(f"{args.task}: reward head of {checkpoint.name} against the reward, {args.worlds} worlds x {args.steps} steps")
+    print(f"{args.task}: reward head of {checkpoint.name} against the reward, "
+          f"{args.worlds} worlds x {args.steps} steps")
     print(f"  {'robot':28s} {'behaviour':8s} {'reward':>8s} {'head':>8s} {'|gap|':>8s} {'progress':>9s}")
     for broken in (False, True):
         for still in (False, True):

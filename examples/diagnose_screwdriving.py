@@ -1,7 +1,7 @@
 """How close a screwdriving agent's actor is to the scripted screwdriver it is shown, and how near
 the socket its own actions bring the tool.
 
-    python examples/diagnose_screwdriving.py examples/checkpoints/in_progress/Screwdriving-v0_cpu/step_000000120000/model.zip
+    python examples/diagnose_screwdriving.py examples/checkpoints/Screwdriving-v0.zip
 
 Two runs on the same ``--worlds`` randomised worlds (seed 12345, the evaluation worlds of
 ``pretrain.py``), in the examples' envs (``examples/tasks.make_env``):
@@ -21,7 +21,8 @@ import pathlib
 import numpy as np
 import torch
 from task_baselines import demonstrator
-from tasks import OBSERVATION_SCALES, TASK_OPTIONS, in_task_units, make_env
+from stable_baselines3.common.vec_env import VecEnv
+from tasks import TASK_OPTIONS, in_task_units, make_env, observation_scaler
 
 from sb3_dreamer import DreamerV3
 
@@ -29,10 +30,9 @@ TASK = "Screwdriving-v0"
 EVAL_SEED = 12345
 
 
-def socket_distance(obs: dict[str, np.ndarray]) -> np.ndarray:
-    """Distance [m] from the nominal TCP to the socket, from the scaled ``state`` observation."""
-    (start, stop, factor), *_ = OBSERVATION_SCALES[TASK]["state"]
-    return np.linalg.norm(obs["state"][:, start:stop] / factor, axis=1)
+def socket_distance(env: VecEnv, obs: dict[str, np.ndarray]) -> np.ndarray:
+    """Distance [m] from the nominal TCP to the socket, from ``env``'s (scaled) observation."""
+    return np.linalg.norm(observation_scaler(env).unscale(obs)["state"][:, 0:3], axis=1)
 
 
 def teacher_forced_gap(model: DreamerV3, worlds: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -40,7 +40,7 @@ def teacher_forced_gap(model: DreamerV3, worlds: int) -> tuple[np.ndarray, np.nd
     controller's final progress per world, over one episode with the scripted controller acting."""
     env = make_env(TASK, broken=False, num_envs=worlds, seed=EVAL_SEED)
     policy = model.policy
-    act = in_task_units(demonstrator(TASK, TASK_OPTIONS[TASK]), TASK)
+    act = in_task_units(demonstrator(TASK, TASK_OPTIONS[TASK]), env)
     obs, starts = env.reset(), np.ones(worlds, dtype=bool)
     latent = policy.world_model.rssm.initial(worlds, model.device)
     previous = torch.zeros(worlds, policy.action_dim, device=model.device)
@@ -68,7 +68,7 @@ def closed_loop(model: DreamerV3, worlds: int, times: tuple[int, ...]) -> tuple[
     for _ in range(env.get_attr("episode_steps")[0] - 1):
         action, state = model.predict(obs, state, starts, deterministic=True)
         obs, _, starts, infos = env.step(action)
-        distances.append(socket_distance(obs).mean())
+        distances.append(socket_distance(env, obs).mean())
     env.close()
     return np.array(distances)[list(times)], np.array([info["progress"] for info in infos])
 
@@ -82,11 +82,12 @@ def main(argv: list[str] | None = None) -> None:
     gap, size, scripted = teacher_forced_gap(model, args.worlds)
     np.set_printoptions(precision=4, suppress=True)
     print(f"teacher-forced, {args.worlds} worlds: mean |agent - scripted| per action {gap}")
-    print(f"                          mean |scripted| per action {size}  (scripted final progress {scripted.mean():.3f})")
+    print(f"                          mean |scripted| per action {size}  "
+          f"(scripted final progress {scripted.mean():.3f})")
     times = (0, 10, 30, 60, 100, 148)
     distance, progress = closed_loop(model, args.worlds, times)
-    print("closed loop: TCP-socket distance [mm] at steps " + ", ".join(f"{t}: {d * 1000:.1f}" for t, d in zip(times, distance))
-          + f"; final progress {progress.mean():.3f}")
+    at = ", ".join(f"{t}: {d * 1000:.1f}" for t, d in zip(times, distance))
+    print(f"closed loop: TCP-socket distance [mm] at steps {at}; final progress {progress.mean():.3f}")
 
 
 if __name__ == "__main__":

@@ -119,7 +119,7 @@ def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int
     else:
         shown = max(min(demo_steps, steps) - model.num_timesteps, 0)
     if shown:
-        demo = in_task_units(task_baselines.demonstrator(task, TASK_OPTIONS.get(task)), task)
+        demo = in_task_units(task_baselines.demonstrator(task, TASK_OPTIONS.get(task)), env)
         model.learn_from_demonstrations(demo, shown,
                                         action_noise=protocol.demonstration_noise.get(task, 0.0), callback=callback,
                                         tb_log_name=task, reset_num_timesteps=fresh, progress_bar=progress_bar)

@@ -199,15 +199,17 @@ def make_env(task: str, broken: bool, num_envs: int = 1, seed: int | None = None
     return ScaledReward(env, REWARD_SCALES[task]) if task in REWARD_SCALES else env
 
 
-def in_task_units(demonstrator: Callable, task: str) -> Callable:
+def observation_scaler(env: VecEnv) -> ScaledObservation | None:
+    """The :class:`ScaledObservation` among ``env``'s wrappers, or None when it has none."""
+    while env is not None and not isinstance(env, ScaledObservation):
+        env = getattr(env, "venv", None)
+    return env
+
+
+def in_task_units(demonstrator: Callable, env: VecEnv) -> Callable:
     """``demonstrator(obs, episode_starts)``, written for the task's own observations, acting on
-    the examples' (scaled by ``OBSERVATION_SCALES``)."""
-    spans = OBSERVATION_SCALES.get(task)
-    if spans is None:
+    ``env``'s (which a :class:`ScaledObservation` may have scaled)."""
+    scaler = observation_scaler(env)
+    if scaler is None:
         return demonstrator
-
-    def act(obs: dict[str, np.ndarray], episode_starts: np.ndarray) -> np.ndarray:
-        own = {k: v / span_factors(v.shape[-1], spans[k]) if k in spans else v for k, v in obs.items()}
-        return demonstrator(own, episode_starts)
-
-    return act
+    return lambda obs, episode_starts: demonstrator(scaler.unscale(obs), episode_starts)

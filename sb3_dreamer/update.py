@@ -75,9 +75,10 @@ def dreamer_loss(policy: DreamerPolicy, batch: dict[str, torch.Tensor], scales: 
         kl = behavior.actor.kl_to(anchor, feats[:, :-1]).mean()
         total = total + scales.anchor * kl
         metrics["loss_anchor"] = kl.detach()
+    post_feats = post.features()
     if scales.repval and "reward" in seq:
         repval = behavior.replay_loss(
-            post.features()[:, -K:],
+            post_feats[:, -K:],
             seq["reward"][:, -K:],
             seq["is_last"][:, -K:],
             seq["is_terminal"][:, -K:],
@@ -86,7 +87,7 @@ def dreamer_loss(policy: DreamerPolicy, batch: dict[str, torch.Tensor], scales: 
         total = total + scales.repval * repval.mean()
         metrics["loss_repval"] = repval.detach().mean()
     if scales.bc:
-        bc = behavior.cloning_loss(post.features().detach(), batch["action"][:, 1:], batch["demonstrated"][:, 1:])
+        bc = behavior.cloning_loss(post_feats.detach(), batch["action"][:, 1:], batch["demonstrated"][:, 1:])
         total = total + scales.bc * bc
         metrics["loss_bc"] = bc.detach()
     metrics["loss"] = total.detach()

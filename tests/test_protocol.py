@@ -21,7 +21,8 @@ from tasks import OBSERVATION_SCALES, TASK_OPTIONS, ScaledObservation, in_task_u
 def test_model_for_puts_the_task_config_over_the_protocols():
     screwdriving = CPU.model_for("Screwdriving-v0")
     assert screwdriving["config"]["actor_min_std"] == 0.001 and screwdriving["config"]["actor_max_std"] == 0.05
-    assert screwdriving["config"]["scale_bc"] == 1.0 and "scale_bc" not in CPU.model_for("PlanetaryTraversal-v0")["config"]
+    assert screwdriving["config"]["scale_bc"] == 1.0
+    assert "scale_bc" not in CPU.model_for("PlanetaryTraversal-v0")["config"]
     assert screwdriving["config"]["imag_last"] == CPU.model["config"]["imag_last"]
     assert CPU.model_for("OrbitalNavigation-v0") == CPU.model  # the shipped agent's settings
     assert CPU.model["config"]["actor_max_std"] == 0.4  # model_for copies; the protocol is untouched
@@ -131,7 +132,7 @@ def test_screwdriving_demonstrator_seats_the_bolt_in_the_examples_envs():
     their scaled observations (``OBSERVATION_SCALES``)."""
     task = "Screwdriving-v0"
     env = make_env(task, broken=False, num_envs=2, seed=0, device="cpu")
-    act = in_task_units(demonstrator(task, TASK_OPTIONS[task]), task)
+    act = in_task_units(demonstrator(task, TASK_OPTIONS[task]), env)
     obs, starts = env.reset(), np.ones(2, dtype=bool)
     for _ in range(env.task.config.episode_steps - 1):
         obs, _, starts, infos = env.step(act(obs, starts))
@@ -166,3 +167,10 @@ def test_screwdriving_observations_are_scaled_everywhere_the_agent_sees_them():
         ScaledObservation(raw, {"state": ((0, 30, 2.0),)})
     raw.close()
     scaled.close()
+
+
+def test_in_task_units_leaves_a_demonstrator_alone_where_nothing_is_scaled():
+    def shown(obs, episode_starts):
+        return obs
+
+    assert in_task_units(shown, make_env("PointReach", broken=False, num_envs=1)) is shown

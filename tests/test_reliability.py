@@ -216,7 +216,8 @@ def test_freeze_policy_checks_its_arguments():
 # ----- 5. observation keys that clash with replay fields -------------------------------------------
 
 
-@pytest.mark.parametrize("key", ["action", "reward", "is_first", "is_last", "is_terminal", "demonstrated", "deter", "stoch"])
+@pytest.mark.parametrize("key", ["action", "reward", "is_first", "is_last", "is_terminal", "demonstrated", "deter",
+                                 "stoch"])
 def test_observation_keys_that_clash_with_replay_fields_are_refused(key):
     class Clash(PointReach):
         def __init__(self):
