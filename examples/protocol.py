@@ -25,6 +25,9 @@ class Protocol:
     actor_critic_lr: float | None = None
     freeze: str = "dynamics"
     action_noise: float = 0.02
+    #: Weight of the KL from the pre-trained actor for the policy-anchored reward-free agent (ours;
+    #: 10 kept the shipped traversal agent from collapsing, where every unanchored run lost half).
+    policy_anchor: float = 10.0
     seeds: tuple[int, ...] = (0, 1, 2)
     curve_points: int = 12
     task_config: dict[str, dict] = field(default_factory=dict)

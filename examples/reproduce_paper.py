@@ -10,6 +10,8 @@ Agents, as in the paper's Figure 3, all on one broken world with nominal physics
 - ``privileged``: ``adapt`` with rewards and the whole world model trainable;
 - ``reward-free``: ``reward_free_adapt`` with the paper's ``"dynamics"`` freeze (the method);
 - ``reward-free-anchored``: the same with our ``"anchored"`` freeze (KL plus reconstruction);
+- ``reward-free-policy-anchor``: the paper's ``"dynamics"`` freeze with our policy anchor (a KL
+  from the pre-trained actor on imagined states, of the protocol's ``policy_anchor`` weight);
 - ``from-scratch``: a new agent trained with rewards on the broken robot, with the same
   interaction budget and training ratio as the adapting agents.
 
@@ -50,15 +52,22 @@ from sb3_dreamer.adaptation import steps_for
 from sb3_dreamer.evaluation import EpisodeScore, ProgressCallback, evaluate_progress, track_progress
 from sb3_dreamer.files import atomic_write
 
-#: Agent -> (adaptation mode, freeze preset); zero-shot and from-scratch do not adapt.
-ADAPTING = {"privileged": ("privileged", "all"), "reward-free": ("reward-free", "dynamics"),
-            "reward-free-anchored": ("reward-free", "anchored")}
-AGENTS = ("zero-shot", "privileged", "reward-free", "reward-free-anchored", "from-scratch")
+#: Agent -> (adaptation mode, freeze preset, whether the policy anchor is on); zero-shot and
+#: from-scratch do not adapt.
+ADAPTING = {"privileged": ("privileged", "all", False), "reward-free": ("reward-free", "dynamics", False),
+            "reward-free-anchored": ("reward-free", "anchored", False),
+            "reward-free-policy-anchor": ("reward-free", "dynamics", True)}
+AGENTS = ("zero-shot", "privileged", "reward-free", "reward-free-anchored", "reward-free-policy-anchor",
+          "from-scratch")
+#: The reward-free agents, whose recovery is reported.
+REWARD_FREE = ("reward-free", "reward-free-anchored", "reward-free-policy-anchor")
 LABELS = {"zero-shot": "zero-shot", "privileged": "privileged (rewards, all trainable)",
           "reward-free": 'reward-free, "dynamics" (paper)', "reward-free-anchored": 'reward-free, "anchored" (ours)',
+          "reward-free-policy-anchor": 'reward-free, "dynamics" + policy anchor (ours)',
           "from-scratch": "from scratch, same budget", "nominal": "pre-trained, nominal robot"}
 COLORS = {"zero-shot": "tab:red", "privileged": "tab:blue", "reward-free": "tab:green",
-          "reward-free-anchored": "tab:olive", "from-scratch": "tab:gray", "nominal": "black"}
+          "reward-free-anchored": "tab:olive", "reward-free-policy-anchor": "tab:purple",
+          "from-scratch": "tab:gray", "nominal": "black"}
 
 
 def curve(episodes: list[EpisodeScore], minutes: float, points: int) -> tuple[np.ndarray, np.ndarray]:
@@ -95,8 +104,9 @@ def run_agent(protocol: Protocol, task: str, checkpoint: pathlib.Path, seed: int
         if agent == "zero-shot":
             played = track_progress(model, env, minutes).episodes
         else:
-            mode, freeze = ADAPTING[agent]
-            played = adapt(model, env, protocol, mode, freeze=freeze).tracker.episodes
+            mode, freeze, anchored = ADAPTING[agent]
+            anchor = protocol.policy_anchor if anchored else 0.0
+            played = adapt(model, env, protocol, mode, freeze=freeze, policy_anchor=anchor).tracker.episodes
     times, means = curve(played, minutes, protocol.curve_points)
     final = evaluate_progress(model, evaluation_env(task, True, seed, device), episodes)
     return {"minutes": times.tolist(), "progress": means.tolist(), "final": final.tolist()}
@@ -155,7 +165,7 @@ def summarize(task: str, results: dict[str, dict[int, dict]]) -> list[str]:
             gains = np.array([v - final["zero-shot"][s] for s, v in final[agent].items() if s in final["zero-shot"]])
             lines.append(f"gain of {LABELS[agent]} over zero-shot: {gains.mean():+.3f} +- {gains.std():.3f}")
     if {"zero-shot", "privileged"} <= final.keys():
-        for method in ("reward-free", "reward-free-anchored"):
+        for method in REWARD_FREE:
             if method in final:
                 r = recovery(final, method)
                 per_seed = " / ".join(f"{v:.2f}" for v in r.values())

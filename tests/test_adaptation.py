@@ -322,3 +322,31 @@ def test_reproduce_paper_keeps_finished_parts_and_scores_recovery(tmp_path, monk
     lines = "\n".join(reproduce.summarize("OrbitalNavigation-v0", results))
     assert "recovery of reward-free, \"dynamics\" (paper): 0.25 of the privileged gain" in lines
     assert "| zero-shot | 4 | 0.350 +- 0.112 |" in lines
+
+
+@pytest.mark.parametrize("agent, freeze, anchor", [("reward-free", "dynamics", 0.0),
+                                                    ("reward-free-anchored", "anchored", 0.0),
+                                                    ("reward-free-policy-anchor", "dynamics", 10.0),
+                                                    ("privileged", "all", 0.0)])
+def test_reproduce_paper_agents_adapt_with_their_freeze_and_anchor(agent, freeze, anchor, monkeypatch):
+    """Each adapting agent of the comparison reaches ``adapt`` with its own freeze, and only the
+    policy-anchored one with the protocol's anchor weight."""
+    monkeypatch.syspath_prepend(str(EXAMPLES))
+    reproduce = importlib.import_module("reproduce_paper")
+    protocol = reproduce.PROTOCOLS["quick"]
+    calls = []
+
+    def fake_adapt(model, env, protocol_, mode, freeze=None, policy_anchor=0.0):
+        calls.append((mode, freeze, policy_anchor))
+        progress = ProgressCallback()
+        progress.tracker = ProgressTracker(1, 0.1)
+        return progress
+
+    monkeypatch.setattr(reproduce, "load_for_adaptation", lambda *args: (None, None))
+    monkeypatch.setattr(reproduce, "adapt", fake_adapt)
+    monkeypatch.setattr(reproduce, "evaluation_env", lambda *args: None)
+    monkeypatch.setattr(reproduce, "evaluate_progress", lambda model, env, episodes: np.full(episodes, 0.5))
+    result = reproduce.run_agent(protocol, "PointReach", CHECKPOINT, 0, agent, "cpu", 2)
+    mode = "privileged" if agent == "privileged" else "reward-free"
+    assert calls == [(mode, freeze, anchor)] and protocol.policy_anchor == 10.0
+    assert result["final"] == [0.5, 0.5]
