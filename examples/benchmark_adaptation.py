@@ -5,7 +5,7 @@
     python examples/benchmark_adaptation.py --device cuda --updates 500
 
 For each task and protocol, runs ``reward_free_adapt`` (``--method adapt`` for the privileged
-baseline) on one broken world at the protocol's training ratio (2048 for ``paper``, 256 for
+baseline) on one broken world at the protocol's training ratio (2048 for ``paper``, 128 for
 ``cpu``) and reports updates/s, env steps/s and the real-time ratio: seconds of interaction (env
 steps times the task's ``control_dt``) per wall-clock second. A ratio of 1 keeps up with the
 robot; the updates/s that needs is printed beside it. Env steps/s are the steady state, updates/s
