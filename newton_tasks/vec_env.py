@@ -9,6 +9,7 @@ return torch tensors on the simulation device without host synchronisation.
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Iterable, Sequence
 from contextlib import contextmanager
 from typing import Any
@@ -30,23 +31,40 @@ TorchObs = dict[str, torch.Tensor]
 
 
 @wp.kernel
+def _check_finite_kernel(obs: wp.array2d[float], first: int, diverged: wp.array[wp.bool]):
+    """Mark the worlds whose observation row holds NaN or inf (``first``: this key starts the step)."""
+    w = wp.tid()
+    bad = first == 0 and diverged[w]
+    for i in range(obs.shape[1]):
+        bad = bad or not wp.isfinite(obs[w, i])
+    diverged[w] = bad
+
+
+@wp.kernel
 def _end_step_kernel(
     reward: wp.array[float], progress: wp.array[float], terminated: wp.array[wp.bool],
     actions: wp.array2d[float], episode_steps: int, final_progress_only: int,
     ep_length: wp.array[wp.int32], ep_return: wp.array[float], ep_progress: wp.array[float],
     truncated: wp.array[wp.bool], done: wp.array[wp.bool],
     final_return: wp.array[float], final_length: wp.array[wp.int32], final_progress: wp.array[float],
-    last_actions: wp.array2d[float],
+    last_actions: wp.array2d[float], diverged: wp.array[wp.bool], last_progress: wp.array[float],
 ):
     w = wp.tid()
+    lost = diverged[w] or not wp.isfinite(reward[w]) or not wp.isfinite(progress[w])
+    diverged[w] = lost
+    if lost:  # the physics blew up: end the episode as truncated, with what it had before this step
+        reward[w] = 0.0
+        progress[w] = last_progress[w]
+        terminated[w] = False
+    last_progress[w] = progress[w]
     length = ep_length[w] + 1
     ret = ep_return[w] + reward[w]
     prog = ep_progress[w] + progress[w]
     ep_length[w] = length
     ep_return[w] = ret
     ep_progress[w] = prog
-    ended = terminated[w] or length >= episode_steps
-    truncated[w] = length >= episode_steps and not terminated[w]
+    ended = terminated[w] or length >= episode_steps or lost
+    truncated[w] = ended and not terminated[w]
     done[w] = ended
     if ended:
         final_return[w] = ret
@@ -58,21 +76,36 @@ def _end_step_kernel(
 
 @wp.kernel
 def _begin_episode_kernel(mask: wp.array[wp.bool], ep_length: wp.array[wp.int32], ep_return: wp.array[float],
-                          ep_progress: wp.array[float], last_actions: wp.array2d[float]):
+                          ep_progress: wp.array[float], last_progress: wp.array[float],
+                          last_actions: wp.array2d[float]):
     w = wp.tid()
     if not mask[w]:
         return
     ep_length[w] = 0
     ep_return[w] = 0.0
     ep_progress[w] = 0.0
+    last_progress[w] = 0.0
     for i in range(last_actions.shape[1]):
         last_actions[w, i] = 0.0
+
+
+@wp.kernel
+def _solver_mask_kernel(mask: wp.array[wp.bool], solver_mask: wp.array[wp.bool]):
+    w = wp.tid()
+    solver_mask[w] = mask[w]
 
 
 @wp.kernel
 def _copy_rows_kernel(src: wp.array2d[float], dst: wp.array2d[float]):
     w, i = wp.tid()
     dst[w, i] = src[w, i]
+
+
+@wp.kernel
+def _copy_finite_rows_kernel(src: wp.array2d[float], diverged: wp.array[wp.bool], dst: wp.array2d[float]):
+    w, i = wp.tid()
+    if not diverged[w]:
+        dst[w, i] = src[w, i]
 
 
 def default_device() -> str:
@@ -172,6 +205,7 @@ class NewtonVecEnv(VecEnv):
     def _allocate_buffers(self) -> None:
         W, dev = self.num_envs, self.sim_device
         self._all = wp.full(W, True, dtype=wp.bool, device=dev)
+        self._solver_mask = wp.zeros(W + 1, dtype=wp.bool, device=dev)  # Newton's: the last entry is world -1
         self._ep_length = wp.zeros(W, dtype=wp.int32, device=dev)
         self._ep_return = wp.zeros(W, dtype=float, device=dev)
         self._ep_progress = wp.zeros(W, dtype=float, device=dev)
@@ -180,6 +214,8 @@ class NewtonVecEnv(VecEnv):
         self._final_return = wp.zeros(W, dtype=float, device=dev)
         self._final_length = wp.zeros(W, dtype=wp.int32, device=dev)
         self._final_progress = wp.zeros(W, dtype=float, device=dev)
+        self._last_progress = wp.zeros(W, dtype=float, device=dev)
+        self._diverged = wp.zeros(W, dtype=wp.bool, device=dev)
         self._terminal_obs = {k: wp.zeros_like(v) for k, v in self.task.obs.items()}
         t = wp.to_torch
         self._actions_t = t(self.task.actions)
@@ -187,6 +223,7 @@ class NewtonVecEnv(VecEnv):
         self._terminal_obs_t = {k: t(v) for k, v in self._terminal_obs.items()}
         self._reward_t, self._progress_t = t(self.task.reward), t(self.task.progress)
         self._terminated_t, self._truncated_t, self._done_t = t(self.task.terminated), t(self._truncated), t(self._done)
+        self._diverged_t = t(self._diverged)
         self._final_t = {"r": t(self._final_return), "l": t(self._final_length), "progress": t(self._final_progress)}
 
     def _capture(self) -> None:
@@ -214,28 +251,44 @@ class NewtonVecEnv(VecEnv):
 
     def _reset_device(self, mask: wp.array) -> None:
         self.task.reset(mask)
+        # The solver's own buffers (MuJoCo's warm start, activations) would carry a diverged world's
+        # NaNs into its next episode; the task has written the joint state, so reset nothing else.
+        wp.launch(_solver_mask_kernel, dim=self.num_envs, device=self.sim_device, inputs=[mask, self._solver_mask])
+        self.task.sim.solver.reset(self._state, self._solver_mask, newton.StateFlags.NONE)
         wp.launch(_begin_episode_kernel, dim=self.num_envs, device=self.sim_device,
-                  inputs=[mask, self._ep_length, self._ep_return, self._ep_progress, self.task.last_actions])
+                  inputs=[mask, self._ep_length, self._ep_return, self._ep_progress, self._last_progress,
+                          self.task.last_actions])
         self.task.observe()
 
     def _step_device(self) -> None:
-        """One env step on the device: everything but the solver notification that MuJoCo resets need."""
+        """One env step on the device: everything but the solver notification that MuJoCo resets need.
+
+        A world whose observation, reward or progress turns NaN or inf (its physics diverged) ends
+        the step truncated, with reward 0, its previous progress and, as its terminal observation,
+        the observation it acted on; it is reset like any other world that ended.
+        """
         task = self.task
+        for k, v in task.obs.items():  # the observation acted on: a diverged world's last finite one
+            wp.launch(_copy_rows_kernel, dim=v.shape, device=self.sim_device, inputs=[v, self._terminal_obs[k]])
         task.randomizer.step(self._state)
         task.apply_actions()
         self._simulate()
         task.post_physics()
         task.evaluate()
+        task.observe()
+        for i, v in enumerate(task.obs.values()):
+            wp.launch(_check_finite_kernel, dim=self.num_envs, device=self.sim_device,
+                      inputs=[v, int(i == 0), self._diverged])
         wp.launch(_end_step_kernel, dim=self.num_envs, device=self.sim_device, inputs=[
             task.reward, task.progress, task.terminated, task.actions, task.config.episode_steps,
             int(task.episode_progress == "final"),
             self._ep_length, self._ep_return, self._ep_progress,
             self._truncated, self._done, self._final_return, self._final_length, self._final_progress,
-            task.last_actions,
+            task.last_actions, self._diverged, self._last_progress,
         ])
-        task.observe()
         for k, v in task.obs.items():
-            wp.launch(_copy_rows_kernel, dim=v.shape, device=self.sim_device, inputs=[v, self._terminal_obs[k]])
+            wp.launch(_copy_finite_rows_kernel, dim=v.shape, device=self.sim_device,
+                      inputs=[v, self._diverged, self._terminal_obs[k]])
         if not task.reset_notifies_solver:
             self._reset_device(self._done)
 
@@ -281,7 +334,8 @@ class NewtonVecEnv(VecEnv):
         the new episode in worlds that ended, whose last observation is in
         ``info["terminal_observation"]`` (full ``(W, ...)`` tensors, valid in those rows).
         ``info["progress"]`` is the (W,) task progress and ``info["episode"]`` holds (W,) tensors
-        ``r``, ``l``, ``progress`` valid in the rows that ended. All returned tensors are copies.
+        ``r``, ``l``, ``progress`` valid in the rows that ended; ``info["diverged"]`` (W,) marks the
+        worlds whose physics diverged this step (ended as truncated). All returned tensors are copies.
         The NaN/inf check of ``actions`` is one reduction (on GPU, the step's only host sync).
         """
         self._check_open("step_torch")
@@ -296,6 +350,7 @@ class NewtonVecEnv(VecEnv):
             "terminal_observation": {k: v.clone() for k, v in self._terminal_obs_t.items()},
             "progress": self._progress_t.clone(),
             "episode": {k: v.clone() for k, v in self._final_t.items()},
+            "diverged": self._diverged_t.clone(),
         }
         obs = {k: v.clone() for k, v in self._obs_t.items()}
         return obs, self._reward_t.clone(), self._terminated_t.clone(), self._truncated_t.clone(), info
@@ -330,10 +385,11 @@ class NewtonVecEnv(VecEnv):
         return obs, reward, done, self._infos
 
     def _fill_infos(self, done: np.ndarray) -> None:
-        """Per-world infos, reusing the dicts: progress always, terminal entries only where an episode ended."""
+        """Per-world infos, reusing the dicts: progress always, terminal entries only where an episode
+        ended (``"diverged"``: True where its physics blew up, which also warns)."""
         infos = self._infos
         for w in np.flatnonzero(self._ended_last_step):
-            for key in ("terminal_observation", "TimeLimit.truncated", "episode"):
+            for key in ("terminal_observation", "TimeLimit.truncated", "episode", "diverged"):
                 infos[w].pop(key, None)
         for info, p in zip(infos, self._progress_t.cpu().numpy().tolist()):
             info["progress"] = p
@@ -341,12 +397,19 @@ class NewtonVecEnv(VecEnv):
         if ended.size:
             terminal = {k: v.cpu().numpy()[ended] for k, v in self._terminal_obs_t.items()}
             truncated = self._truncated_t.cpu().numpy()[ended].tolist()
+            diverged = self._diverged_t.cpu().numpy()[ended].tolist()
+            if any(diverged):
+                lost = [w for w, d in zip(ended.tolist(), diverged) if d]
+                warnings.warn(f"{self.task.task_id}: the physics of world(s) {lost} diverged (NaN or inf); "
+                              "their episodes end truncated at the last finite observation and restart",
+                              RuntimeWarning, stacklevel=3)
             final = {k: v.cpu().numpy()[ended].tolist() for k, v in self._final_t.items()}
             t = round(time.time() - self._t_start, 6)
             for j, w in enumerate(ended.tolist()):
                 info = infos[w]
                 info["terminal_observation"] = {k: v[j] for k, v in terminal.items()}
                 info["TimeLimit.truncated"] = truncated[j]
+                info["diverged"] = diverged[j]
                 info["episode"] = {"r": final["r"][j], "l": final["l"][j], "t": t, "progress": final["progress"][j]}
         self._ended_last_step = done
 

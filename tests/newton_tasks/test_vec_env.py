@@ -226,3 +226,50 @@ def test_gymnasium_one_world_env_passes_check_env():
     assert isinstance(reward, float) and terminated is False and truncated is False and "progress" in info
     assert env.render().shape == (192, 256, 3)
     env.close()
+
+
+def poison(env, field: str, world: int) -> None:
+    """Put NaN into ``world``'s rows of a state array (each world holds an equal share), as a physics
+    blow-up would."""
+    values = getattr(env._state, field).numpy()
+    rows = len(values) // env.num_envs
+    values[world * rows:(world + 1) * rows] = np.nan
+    getattr(env._state, field).assign(values)
+
+
+@pytest.mark.parametrize("task, field", [(ORBITAL, "body_qd"), ("PlanetaryTraversal-v0", "joint_qd"),
+                                         ("Screwdriving-v0", "joint_qd")])
+def test_a_diverged_world_ends_truncated_at_its_last_finite_observation_and_restarts(task, field):
+    """Without the guard NaN reaches the agent, and on the MuJoCo tasks the solver's warm start kept
+    a diverged world NaN even after a reset."""
+    env = make_vec_env(task, num_envs=2, device="cpu", randomize=False, seed=0)
+    env.reset()
+    actions = np.zeros((2, env.action_space.shape[0]), np.float32)
+    for _ in range(3):
+        acted, _, _, _ = env.step(actions)
+    poison(env, field, 0)
+    with pytest.warns(RuntimeWarning, match=r"world\(s\) \[0\] diverged"):
+        obs, reward, done, infos = env.step(actions)
+    assert done.tolist() == [True, False] and reward[0] == 0.0 and np.isfinite(reward).all()
+    assert infos[0]["diverged"] is True and infos[0]["TimeLimit.truncated"] is True and "diverged" not in infos[1]
+    for key in obs:
+        np.testing.assert_array_equal(infos[0]["terminal_observation"][key], acted[key][0])
+    episode = infos[0]["episode"]
+    assert episode["l"] == 4 and np.isfinite(episode["r"]) and np.isfinite(episode["progress"])
+    for _ in range(5):
+        obs, reward, done, infos = env.step(actions)
+        assert all(np.isfinite(v).all() for v in obs.values()) and np.isfinite(reward).all() and not done.any()
+    env.close()
+
+
+def test_step_torch_marks_diverged_worlds():
+    env = make_vec_env(ORBITAL, num_envs=2, device="cpu", randomize=False, seed=0)
+    env.reset_torch()
+    actions = torch.zeros(2, 12)
+    _, _, _, _, info = env.step_torch(actions)
+    assert not info["diverged"].any()
+    poison(env, "body_qd", 1)
+    obs, reward, terminated, truncated, info = env.step_torch(actions)
+    assert info["diverged"].tolist() == [False, True] and truncated.tolist() == [False, True]
+    assert not terminated.any() and torch.isfinite(reward).all() and all(torch.isfinite(v).all() for v in obs.values())
+    env.close()
