@@ -19,8 +19,9 @@ Every adapting agent starts from the same pre-trained one. Curves are the progre
 played while adapting (exploration noise on); the end-of-window score is the deterministic policy
 on fresh episodes of the broken robot, beside the pre-trained agent's on the nominal robot. Each
 finished (task, agent, seed) is kept in ``<out>/parts/`` so an interrupted run continues where it
-stopped. Writes ``progress.csv`` (task, agent, seed, minutes, progress), ``summary.csv`` (end-of-
-window scores per seed) and ``progress_<task>.png`` (mean and standard deviation over seeds), and
+stopped. From every finished part there (whichever run made it), writes ``progress.csv`` (task,
+agent, seed, minutes, progress), ``summary.csv`` (end-of-window scores per seed) and
+``progress_<task>.png`` (mean and standard deviation over seeds), and
 prints per task the end-of-window table, each agent's gain over zero-shot and the reward-free
 recovery: its gain as a fraction of the privileged agent's (undefined where the failure barely
 hurts, so the privileged agent has little to gain). ``--report`` runs nothing and reports the
@@ -222,6 +223,19 @@ def write_csvs(out: pathlib.Path, results: dict[str, dict[str, dict[int, dict]]]
             writer.writerows(rows)
 
 
+def finished_parts(out: pathlib.Path) -> dict[str, dict[str, dict[int, dict]]]:
+    """Every finished (task, agent, seed) in ``out/parts``, by task, agent (in the comparison's order)
+    and seed: what the tables, CSVs and plots report, whichever run finished them."""
+    results: dict[str, dict[str, dict[int, dict]]] = {}
+    for task in DEGRADATIONS:
+        for agent in ("nominal", *AGENTS):
+            parts = {int(part.stem.rsplit("_seed", 1)[1]): part
+                     for part in (out / "parts").glob(f"{task}_{agent}_seed*.json")}
+            for seed in sorted(parts):
+                results.setdefault(task, {}).setdefault(agent, {})[seed] = json.loads(parts[seed].read_text())
+    return results
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--preset", choices=sorted(PROTOCOLS), default="quick")
@@ -245,34 +259,29 @@ def main(argv: list[str] | None = None) -> None:
     seeds = args.seeds or list(protocol.seeds)
     folder = args.checkpoints or (CHECKPOINTS if args.preset in ("quick", "cpu") else pathlib.Path("checkpoints"))
     out = args.out or pathlib.Path(f"reproduce_{args.preset}")
-    results: dict[str, dict[str, dict[int, dict]]] = {}
-    for task in tasks:
+    for task in [] if args.report else tasks:
         checkpoint = folder / f"{task}.zip"
-        if not checkpoint.exists() and not args.report:
+        if not checkpoint.exists():
             print(f"pre-training {task} -> {checkpoint}", flush=True)
             folder.mkdir(parents=True, exist_ok=True)
             pretrain(protocol, task, protocol.pretrain_steps, protocol.pretrain_envs, 0,
                      device=args.device).save(checkpoint)
-        by_agent = results.setdefault(task, {})
         for seed in seeds:
             for agent in ["nominal", *args.agents]:
-                part = out / "parts" / f"{task}_{agent}_seed{seed}.json"
-                if args.report and not part.exists():
-                    continue
                 make = (partial(nominal_scores, checkpoint, task, seed, args.device, args.episodes)
                         if agent == "nominal" else
                         partial(run_agent, protocol, task, checkpoint, seed, agent, args.device, args.episodes))
-                result = cached(part, make)
-                by_agent.setdefault(agent, {})[seed] = result
+                result = cached(out / "parts" / f"{task}_{agent}_seed{seed}.json", make)
                 print(f"  {task} seed {seed} {agent:<21} end of window {np.mean(result['final']):.3f}"
                       f"  ({result['wall_s']:.0f} s)", flush=True)
-        if not by_agent:
-            continue
+    results = finished_parts(out)
+    if not results:
+        raise SystemExit(f"no finished parts in {out / 'parts'}")
+    for task, by_agent in results.items():
         plot(task, by_agent, protocol.minutes, out / f"progress_{task}.png")
         print("\n".join(summarize(task, by_agent)) + "\n", flush=True)
     write_csvs(out, results)
     print(f"wrote {out / 'progress.csv'}, {out / 'summary.csv'} and the progress_<task>.png plots")
-
 
 if __name__ == "__main__":
     main()

@@ -350,3 +350,24 @@ def test_reproduce_paper_agents_adapt_with_their_freeze_and_anchor(agent, freeze
     mode = "privileged" if agent == "privileged" else "reward-free"
     assert calls == [(mode, freeze, anchor)] and protocol.policy_anchor == 10.0
     assert result["final"] == [0.5, 0.5]
+
+
+def test_reproduce_paper_reports_every_finished_part_whichever_run_made_it(tmp_path, monkeypatch, capsys):
+    """A run of one task or agent must not drop the others' rows from the CSVs (it used to write only
+    its own), and seeds sort numerically."""
+    monkeypatch.syspath_prepend(str(EXAMPLES))
+    reproduce = importlib.import_module("reproduce_paper")
+    with pytest.raises(SystemExit, match="no finished parts"):
+        reproduce.main(["--preset", "quick", "--out", str(tmp_path), "--report"])
+    part = {"minutes": [0.5, 1.0], "progress": [0.4, 0.6], "final": [0.5, 0.7], "wall_s": 1.0}
+    for name in ("PointReach_nominal_seed0", "PointReach_reward-free_seed10", "PointReach_reward-free_seed2",
+                 "PointReach_reward-free-anchored_seed0", "OrbitalNavigation-v0_zero-shot_seed1"):
+        reproduce.cached(tmp_path / "parts" / f"{name}.json", lambda: part)
+    results = reproduce.finished_parts(tmp_path)
+    assert set(results) == {"OrbitalNavigation-v0", "PointReach"}
+    assert list(results["PointReach"]) == ["nominal", "reward-free", "reward-free-anchored"]
+    assert list(results["PointReach"]["reward-free"]) == [2, 10]
+    reproduce.main(["--preset", "quick", "--tasks", "PointReach", "--out", str(tmp_path), "--report"])
+    summary = (tmp_path / "summary.csv").read_text()
+    assert "OrbitalNavigation-v0,zero-shot,1" in summary and "PointReach,reward-free,10" in summary
+    assert (tmp_path / "progress_OrbitalNavigation-v0.png").exists()
