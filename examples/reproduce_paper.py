@@ -12,6 +12,7 @@ Agents, as in the paper's Figure 3, all on one broken world with nominal physics
 - ``reward-free-anchored``: the same with our ``"anchored"`` freeze (KL plus reconstruction);
 - ``reward-free-policy-anchor``: the paper's ``"dynamics"`` freeze with our policy anchor (a KL
   from the pre-trained actor on imagined states, of the protocol's ``policy_anchor`` weight);
+- ``reward-free-anchored-policy-anchor``: both of ours, the ``"anchored"`` freeze and the policy anchor;
 - ``from-scratch``: a new agent trained with rewards on the broken robot, with the same
   interaction budget and training ratio as the adapting agents.
 
@@ -57,17 +58,20 @@ from sb3_dreamer.files import atomic_write
 #: from-scratch do not adapt.
 ADAPTING = {"privileged": ("privileged", "all", False), "reward-free": ("reward-free", "dynamics", False),
             "reward-free-anchored": ("reward-free", "anchored", False),
-            "reward-free-policy-anchor": ("reward-free", "dynamics", True)}
+            "reward-free-policy-anchor": ("reward-free", "dynamics", True),
+            "reward-free-anchored-policy-anchor": ("reward-free", "anchored", True)}
 AGENTS = ("zero-shot", "privileged", "reward-free", "reward-free-anchored", "reward-free-policy-anchor",
-          "from-scratch")
+          "reward-free-anchored-policy-anchor", "from-scratch")
 #: The reward-free agents, whose recovery is reported.
-REWARD_FREE = ("reward-free", "reward-free-anchored", "reward-free-policy-anchor")
+REWARD_FREE = ("reward-free", "reward-free-anchored", "reward-free-policy-anchor", "reward-free-anchored-policy-anchor")
 LABELS = {"zero-shot": "zero-shot", "privileged": "privileged (rewards, all trainable)",
           "reward-free": 'reward-free, "dynamics" (paper)', "reward-free-anchored": 'reward-free, "anchored" (ours)',
           "reward-free-policy-anchor": 'reward-free, "dynamics" + policy anchor (ours)',
+          "reward-free-anchored-policy-anchor": 'reward-free, "anchored" + policy anchor (ours)',
           "from-scratch": "from scratch, same budget", "nominal": "pre-trained, nominal robot"}
 COLORS = {"zero-shot": "tab:red", "privileged": "tab:blue", "reward-free": "tab:green",
           "reward-free-anchored": "tab:olive", "reward-free-policy-anchor": "tab:purple",
+          "reward-free-anchored-policy-anchor": "tab:brown",
           "from-scratch": "tab:gray", "nominal": "black"}
 
 
