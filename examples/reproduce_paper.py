@@ -63,7 +63,7 @@ ADAPTING = {"privileged": ("privileged", "all", False), "reward-free": ("reward-
 AGENTS = ("zero-shot", "privileged", "reward-free", "reward-free-anchored", "reward-free-policy-anchor",
           "reward-free-anchored-policy-anchor", "from-scratch")
 #: The reward-free agents, whose recovery is reported.
-REWARD_FREE = ("reward-free", "reward-free-anchored", "reward-free-policy-anchor", "reward-free-anchored-policy-anchor")
+REWARD_FREE = tuple(agent for agent, (mode, _, _) in ADAPTING.items() if mode == "reward-free")
 LABELS = {"zero-shot": "zero-shot", "privileged": "privileged (rewards, all trainable)",
           "reward-free": 'reward-free, "dynamics" (paper)', "reward-free-anchored": 'reward-free, "anchored" (ours)',
           "reward-free-policy-anchor": 'reward-free, "dynamics" + policy anchor (ours)',
@@ -286,6 +286,7 @@ def main(argv: list[str] | None = None) -> None:
         print("\n".join(summarize(task, by_agent)) + "\n", flush=True)
     write_csvs(out, results)
     print(f"wrote {out / 'progress.csv'}, {out / 'summary.csv'} and the progress_<task>.png plots")
+
 
 if __name__ == "__main__":
     main()

@@ -3,8 +3,9 @@
 Each record is one time step of one environment: its observation, the action then taken, the
 reward that arrived with the observation, the ``is_first``/``is_last``/``is_terminal`` flags, whether
 a demonstrator chose the action (``demonstrated``), and the latest posterior latent computed for it
-(DreamerV3's replay context: a training sequence starts from the stored latent of its first step). As in the official agent, a record arrives with
-the posterior computed while acting, and each update that trains on it writes its posterior back.
+(DreamerV3's replay context: a training sequence starts from the stored latent of its first step).
+As in the official agent, a record arrives with the posterior computed while acting, and each
+update that trains on it writes its posterior back.
 Storage is torch tensors on the training device; only the small index arrays of a batch are built
 on the host.
 

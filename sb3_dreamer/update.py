@@ -75,8 +75,9 @@ def dreamer_loss(policy: DreamerPolicy, batch: dict[str, torch.Tensor], scales: 
         kl = behavior.actor.kl_to(anchor, feats[:, :-1]).mean()
         total = total + scales.anchor * kl
         metrics["loss_anchor"] = kl.detach()
-    post_feats = post.features()
-    if scales.repval and "reward" in seq:
+    replay_critic = scales.repval and "reward" in seq
+    post_feats = post.features() if replay_critic or scales.bc else None  # reward-free adaptation needs neither
+    if replay_critic:
         repval = behavior.replay_loss(
             post_feats[:, -K:],
             seq["reward"][:, -K:],
