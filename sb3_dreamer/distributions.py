@@ -117,11 +117,6 @@ def normal_kl(mean: torch.Tensor, std: torch.Tensor, mean0: torch.Tensor, std0: 
     return (torch.log(std0 / std) + (std.square() + (mean - mean0).square()) / (2.0 * std0.square()) - 0.5).sum(-1)
 
 
-def categorical_kl(log_p: torch.Tensor, log_p0: torch.Tensor) -> torch.Tensor:
-    """KL(p || p0) of categoricals given as log-probabilities, over the last axis."""
-    return (log_p.exp() * (log_p - log_p0)).sum(-1)
-
-
 def normal_entropy(std: torch.Tensor) -> torch.Tensor:
     """Entropy of a diagonal Gaussian, summed over the last axis."""
     return (torch.log(std) + 0.5 * (1.0 + math.log(2 * math.pi))).sum(-1)

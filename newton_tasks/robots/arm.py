@@ -274,16 +274,6 @@ def solve_spd6(a: mat66, b: vec6) -> vec6:
 
 
 @wp.kernel
-def tcp_pose_kernel(
-    joint_q: wp.array[float], coord_stride: int, joint_x: wp.array[wp.transform], tcp_x: wp.transform,
-    tcp: wp.array[wp.transform],
-):
-    """Nominal TCP pose of every world (the arm's seven coordinates start each world's block)."""
-    w = wp.tid()
-    tcp[w] = panda_tcp(joint_q, w * coord_stride, joint_x, tcp_x)
-
-
-@wp.kernel
 def relative_pose_ik_kernel(
     actions: wp.array2d[float],
     action_scale: float,

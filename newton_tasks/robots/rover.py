@@ -91,10 +91,6 @@ class RoverGeometry:
     """Wheel with its hub motor: heavy wheels keep the centre of mass low (fewer rollovers)."""
 
     @property
-    def total_mass(self) -> float:
-        return self.chassis_mass + 2 * (self.gimbal_mass + self.axle_mass) + 4 * (self.steer_mass + self.wheel_mass)
-
-    @property
     def ride_height(self) -> float:
         """Chassis centre above flat ground with every joint at zero."""
         return self.wheel_radius + self.wheel_drop - self.pivot_z
