@@ -2,8 +2,8 @@
 adaptation of the shipped checkpoint under the quick protocol lifts progress well above the
 zero-shot agent over two seeds, and the privileged baseline does at least as well.
 
-Each adaptation makes 1.2 K debug-model updates (80-140 s on one core), so the test runs four, one
-after another: the suite runs on two pytest-xdist workers, and this file keeps one of them busy."""
+Each adaptation makes 1.2 K debug-model updates (80-140 s on one core) and the test runs four, one
+after another, so it is marked ``slow``: the README's second test command and CI run it."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import pathlib
 import sys
 
 import numpy as np
+import pytest
 import torch
 
 from sb3_dreamer import DreamerV3
@@ -44,6 +45,7 @@ def _adapted(seed: int, mode: str) -> float:
     return _score(model)
 
 
+@pytest.mark.slow
 def test_reward_free_adaptation_beats_zero_shot_and_privileged_does_at_least_as_well():
     # Measured on a 2-core x86-64 CPU (torch 2.13, one thread, 2026-12-18): zero-shot 0.158;
     # reward-free 0.681 / 0.595 and privileged 0.803 / 0.638 for seeds 0 / 1 (417 s). An adaptation

@@ -1,6 +1,7 @@
 """Learning, asserted by score: the CPU preset solves a task that a random policy cannot."""
 
 import numpy as np
+import pytest
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
@@ -23,6 +24,7 @@ def _random_return(episodes: int = 20) -> float:
     return float(np.mean(returns))
 
 
+@pytest.mark.slow
 def test_cpu_preset_learns_point_reach():
     # Random actions score about -10 (the point drifts around the start while the target sits
     # anywhere in [-1, 1]); moving straight to the target and staying scores about -2.
