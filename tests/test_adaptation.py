@@ -23,6 +23,7 @@ from sb3_dreamer.evaluation import (
     track_progress,
 )
 from sb3_dreamer.world_model import WorldModel
+from tests.callbacks import CountUpdates
 from tests.toy_envs import PointReach
 
 EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
@@ -92,10 +93,10 @@ def test_frozen_parameters_stay_bit_identical_and_trainable_ones_change(pretrain
     frozen_before = _world_model_params(model, frozen_parts)
     trained_before = _world_model_params(model, policy.trainable)
     actor_before = [p.detach().clone() for p in model.policy.actor.parameters()]
-    grab = GrabOptimizer()
-    getattr(model, method)(PointReach(), freeze=freeze, callback=grab, **ADAPT)
+    grab, updates = GrabOptimizer(), CountUpdates()
+    getattr(model, method)(PointReach(), freeze=freeze, callback=[grab, updates], **ADAPT)
 
-    assert model._n_updates > 0
+    assert updates.count >= 10  # 48 - 33 steps after the first full sequence, one update per step
     for name, value in _world_model_params(model, frozen_parts).items():
         assert torch.equal(value, frozen_before[name]), f"frozen {name} changed"
     for part in policy.trainable:
@@ -174,6 +175,22 @@ def test_actor_kl_is_zero_to_itself_and_matches_the_gaussian_formula(pretrained_
     torch.testing.assert_close(actor.kl_to(other, feats), expected.sum(-1), rtol=1e-5, atol=1e-6)
 
 
+def test_policy_anchor_sends_no_gradient_to_the_reference_actor(pretrained_path):
+    """The anchor's KL pulls the adapting actor only: even a reference that requires grad gets none."""
+    import copy
+
+    policy = _load(pretrained_path, PointReach()).policy
+    actor = policy.actor
+    reference = copy.deepcopy(actor).requires_grad_(True)
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    feats = torch.randn(64, policy.world_model.feat_dim)
+    actor.kl_to(reference, feats).sum().backward()
+    assert all(p.grad is None for p in reference.parameters())
+    assert all(p.grad is not None and p.grad.any() for p in actor.out.parameters())
+
+
 class Poison:
     """A reward that raises on any use: reading it in any way fails the test."""
 
@@ -206,8 +223,9 @@ class PoisonedRewards(VecEnvWrapper):
 def test_poisoned_rewards_adapt_without_error_or_nan(pretrained_path, raising):
     env = PoisonedRewards(DummyVecEnv([PointReach, PointReach]), raising)
     model = _load(pretrained_path, env)
-    model.reward_free_adapt(env, **ADAPT)
-    assert model._n_updates > 0
+    updates = CountUpdates()
+    model.reward_free_adapt(env, callback=updates, **ADAPT)
+    assert updates.count >= 10
     for name, param in model.policy.named_parameters():
         assert torch.isfinite(param).all(), name
     assert "reward" not in model.adaptation_replay.data
@@ -256,12 +274,28 @@ def test_tracker_scores_mean_progress_or_return():
         returns.update([{}], np.array([np.nan]), np.array([True]), 4)
 
 
-def test_evaluate_and_track_a_fixed_policy(pretrained_path):
-    model = _load(pretrained_path, TimedPointReach())
-    scores = evaluate_progress(model, TimedPointReach(), n_episodes=3)
-    assert scores.shape == (3,) and np.all((scores > 0) & (scores <= 1))
-    tracker = track_progress(model, DummyVecEnv([TimedPointReach] * 2), minutes=0.1)
-    assert len(tracker.episodes) == 6 and tracker.episodes[-1].minutes == pytest.approx(0.1)
+class StandStill:
+    """A fixed policy that never moves the point: an episode's progress is exactly exp(-|target|)."""
+
+    def __init__(self) -> None:
+        self.targets: list[float] = []
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=False):
+        self.targets += [float(o[1]) for o, start in zip(obs, episode_start) if start]
+        return np.zeros((len(obs), 1), np.float32), state
+
+
+def test_evaluate_and_track_a_fixed_policy():
+    policy = StandStill()
+    scores = evaluate_progress(policy, TimedPointReach(), n_episodes=3)
+    np.testing.assert_allclose(scores, np.exp(-np.abs(policy.targets[:3])), rtol=1e-6)
+
+    policy = StandStill()
+    tracker = track_progress(policy, DummyVecEnv([TimedPointReach] * 2), minutes=0.1)
+    assert [e.steps for e in tracker.episodes] == [20, 20, 40, 40, 60, 60]
+    assert tracker.episodes[-1].minutes == pytest.approx(0.1)
+    # Targets are seen world by world at each episode start; the last two starts follow the last episodes.
+    np.testing.assert_allclose(tracker.scores(), np.exp(-np.abs(policy.targets[:6])), rtol=1e-6)
 
 
 @pytest.mark.parametrize("script", ["quickstart", "pretrain", "adapt", "reproduce_paper", "diagnose_world_model"])

@@ -4,6 +4,7 @@ import torch
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_dreamer import DreamerV3
+from tests.callbacks import CountUpdates
 from tests.conftest import TEST_KWARGS
 from tests.toy_envs import PointReach
 
@@ -13,20 +14,17 @@ class _GrabUpdater(BaseCallback):
         self.updater = self.locals["updater"]
         return True
 
-    def _on_training_end(self) -> None:
-        self.n_updates = self.model._n_updates  # the adaptation's count, before the model's is restored
-
 
 def test_adaptation_trains_from_the_first_sequence_and_keeps_the_moments():
     model = DreamerV3("MlpPolicy", PointReach(), seed=0, **TEST_KWARGS)
     model.learn(150)
     pretrained_steps = {p: model.policy.optimizer.state[p]["step"].item() for p in model.policy.actor.parameters()}
     model.learning_starts = 10**9  # a pre-training prefill must not delay adaptation
-    grab = _GrabUpdater()
+    grab, updates = _GrabUpdater(), CountUpdates()
     before = model._n_updates
-    model.adapt(PointReach(gain=-0.3), steps=80, train_ratio=64.0, callback=grab)
+    model.adapt(PointReach(gain=-0.3), steps=80, train_ratio=64.0, callback=[grab, updates])
     # 80 - 32 steps after the first full sequence at ratio 64 / (8 x 32): about 12 updates
-    assert grab.n_updates - before >= 10 and model._n_updates == before
+    assert updates.count >= 10 and model._n_updates == before
     state = grab.updater.optimizer.state
     for param, steps in pretrained_steps.items():
         assert state[param]["step"].item() > steps  # continued from pre-training, not restarted

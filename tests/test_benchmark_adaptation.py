@@ -11,12 +11,26 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "examples")
 import benchmark_adaptation  # noqa: E402
 
 
-def test_real_time_ratio_follows_from_the_update_rate():
+class FakeClock:
+    """A perf_counter whose timed run lasts exactly ``seconds``."""
+
+    def __init__(self, seconds: float) -> None:
+        self.readings = iter((100.0, 100.0 + seconds))
+
+    def perf_counter(self) -> float:
+        return next(self.readings)
+
+
+def test_real_time_ratio_is_interaction_seconds_per_wall_second(monkeypatch):
+    monkeypatch.setattr(benchmark_adaptation, "time", FakeClock(4.0))
     (row,) = benchmark_adaptation.main(["--task", "PointReach", "--preset", "quick", "--updates", "2", "--device", "cpu"])
-    assert row["updates"] >= 2 and row["hz"] == pytest.approx(10.0)
-    per_step = 512.0 / (8 * 32)  # the quick protocol's ratio over its batch
-    assert row["needed"] == pytest.approx(per_step * 10.0)
-    assert row["real_time"] == pytest.approx(row["updates_per_s"] / row["needed"])
+    per_step = 512.0 / (8 * 32)  # updates per env step: the quick protocol's ratio over its batch
+    control_dt = 0.1  # PointReach's seconds per env step
+    assert row["updates"] >= 2 and row["hz"] == pytest.approx(1.0 / control_dt)
+    assert row["updates_per_s"] == pytest.approx(row["updates"] / 4.0)
+    interaction_s = row["updates"] / per_step * control_dt  # the env steps those updates needed, in seconds
+    assert row["real_time"] == pytest.approx(interaction_s / 4.0)
+    assert row["needed"] == pytest.approx(per_step / control_dt)
 
 
 def test_bad_update_count_is_refused(capsys):

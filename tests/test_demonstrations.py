@@ -122,3 +122,24 @@ def test_cloning_loss_reads_only_the_demonstrated_steps():
     torch.testing.assert_close(behavior.cloning_loss(feats, other, shown), loss)
     logp, _ = behavior.actor.log_prob_entropy(feats[0, 1:3], actions[0, 1:3])
     torch.testing.assert_close(loss, -logp.mean())
+
+
+def test_behaviour_cloning_sends_no_gradient_into_the_world_model():
+    """Cloning trains the actor on the posterior features, detached: with every other loss off,
+    the cloning loss moves the actor and leaves every world-model gradient at zero."""
+    from sb3_dreamer.update import LossScales, dreamer_loss
+
+    model = DreamerV3("MlpPolicy", make_env(), seed=0, **TEST_KWARGS)
+    model.learn_from_demonstrations(Reacher(), 100)
+    batch, _ = model.replay_buffer.sample(4, 16)
+    assert batch["demonstrated"][:, 1:].any()
+    only_cloning = LossScales(rec=0.0, rew=0.0, con=0.0, dyn=0.0, rep=0.0, policy=0.0, value=0.0, repval=0.0,
+                              bc=1.0)
+    policy = model.policy
+    policy.zero_grad(set_to_none=True)
+    loss, _, metrics = dreamer_loss(policy, batch, only_cloning)
+    loss.backward()
+    assert metrics["loss_bc"] > 0
+    for name, param in policy.world_model.named_parameters():
+        assert param.grad is None or not param.grad.any(), f"cloning reached world_model.{name}"
+    assert any(p.grad is not None and p.grad.any() for p in policy.behavior.actor.parameters())

@@ -66,8 +66,11 @@ def test_straight_through_onehot():
     logits = torch.tensor([[2.0, 0.0, -1.0]], requires_grad=True)
     sample = sample_onehot(torch.log_softmax(logits, -1))
     assert sample.sum() == 1.0 and set(sample.detach().flatten().tolist()) <= {0.0, 1.0}
-    (sample * torch.tensor([1.0, 2.0, 3.0])).sum().backward()
-    assert logits.grad is not None and logits.grad.abs().sum() > 0
+    weights = torch.tensor([1.0, 2.0, 3.0])
+    (sample * weights).sum().backward()
+    # Straight-through: the gradient is the softmax's, as if the sample were the probabilities.
+    probs = torch.softmax(logits.detach(), -1)
+    torch.testing.assert_close(logits.grad, probs * (weights - (probs * weights).sum()))
 
 
 def test_categorical_kl_hand_value():

@@ -130,9 +130,39 @@ def test_callbacks_in_sb3_order_and_checkpoints(tmp_path):
     assert (tmp_path / "evaluations.npz").exists()
 
 
-def test_evaluate_policy_uses_recurrent_state(trained_model):
-    mean, std = evaluate_policy(trained_model, Monitor(PointReach()), n_eval_episodes=3, deterministic=True)
-    assert np.isfinite(mean) and -40.0 < mean <= 0.0
+def test_evaluate_policy_carries_the_recurrent_state_and_resets_it_per_episode(trained_model, monkeypatch):
+    """SB3's evaluate_policy hands each step the state the previous predict returned and flags
+    each episode's first step, and its score is that of a hand-written recurrent rollout."""
+    calls = []
+    predict = trained_model.predict
+
+    def spy(obs, state=None, episode_start=None, deterministic=False):
+        action, new_state = predict(obs, state, episode_start, deterministic)
+        calls.append((state, np.array(episode_start), new_state))
+        return action, new_state
+
+    monkeypatch.setattr(trained_model, "predict", spy)
+    env = Monitor(PointReach())
+    env.reset(seed=3)
+    mean, _ = evaluate_policy(trained_model, env, n_eval_episodes=2, deterministic=True)
+    assert len(calls) == 2 * 20 and calls[0][0] is None
+    for step, ((state, start, _), (_, _, previous)) in enumerate(zip(calls[1:], calls[:-1]), start=1):
+        assert all(x is y for x, y in zip(state, previous)), f"step {step} did not get the last state"
+        assert bool(start[0]) == (step % 20 == 0), f"episode start flag wrong at step {step}"
+
+    monkeypatch.undo()
+    env = PointReach()
+    env.reset(seed=3)
+    returns = []
+    for _ in range(2):
+        obs, _ = env.reset()
+        state, start, total, done = None, np.ones(1, bool), 0.0, False
+        while not done:
+            action, state = trained_model.predict(obs[None], state, start, deterministic=True)
+            obs, reward, terminated, truncated, _ = env.step(action[0])
+            total, start, done = total + reward, np.zeros(1, bool), terminated or truncated
+        returns.append(total)
+    assert mean == pytest.approx(np.mean(returns), abs=1e-5)  # Monitor rounds returns to 6 decimals
 
 
 def test_logging_writes_train_and_rollout_keys(tmp_path):

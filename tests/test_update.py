@@ -1,4 +1,4 @@
-"""The update's torch.compile switch: the compiled loops and imagination losses compute the eager
+"""The update's torch.compile switch: the loops and imagination losses as Dynamo captures them compute the eager
 update, and a failed compile falls back to eager code with a warning instead of stopping training."""
 
 import functools
@@ -17,7 +17,7 @@ def _trained(compile: bool) -> DreamerV3:
     return model
 
 
-def test_compiled_loops_compute_the_eager_update(monkeypatch):
+def test_dynamo_captured_loops_compute_the_eager_update(monkeypatch):
     # Dynamo traces the loops as torch.compile does, then runs the traced graph as it stands,
     # without an inductor build (minutes on a CPU): same ops, same random numbers.
     monkeypatch.setattr(torch, "compile", functools.partial(torch.compile, backend="eager"))

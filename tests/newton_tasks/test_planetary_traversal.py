@@ -12,7 +12,7 @@ from gymnasium.utils.env_checker import check_env
 
 from newton_tasks import make_vec_env
 from newton_tasks.robots import rover
-from newton_tasks.tasks.planetary_traversal import SEIZED_STEER_ANGLE
+from newton_tasks.tasks.planetary_traversal import SEIZED_STEER_ANGLE, PlanetaryTraversalConfig
 from newton_tasks.terrain import FEATURES, TerrainConfig, generate_course
 
 TASK = "PlanetaryTraversal-v0"
@@ -86,8 +86,8 @@ def test_drives_straight_at_commanded_speed(flat_drive):
 
 
 def test_target_speed_is_at_most_60_percent_of_top_speed():
-    top = WHEEL_SPEED_PER_ACTION * rover.RoverGeometry().wheel_radius
-    assert 0.15 <= 0.6 * top
+    top = rover.WHEEL_DRIVE.max_speed * rover.RoverGeometry().wheel_radius  # the drive's speed cap
+    assert PlanetaryTraversalConfig().target_speed <= 0.6 * top
 
 
 def test_progress_is_one_on_the_line_at_speed_and_zero_parked(flat_drive):

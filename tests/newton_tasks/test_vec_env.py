@@ -139,7 +139,7 @@ def test_no_nan_or_inf_after_100k_random_world_steps():
     env.close()
 
 
-def test_ppo_learns_and_evaluate_policy_runs():
+def test_sb3_ppo_trains_on_the_vec_env_and_evaluate_policy_scores_it():
     env = make_vec_env(ORBITAL, num_envs=4, device="cpu", seed=10, episode_steps=20)
     model = PPO("MultiInputPolicy", env, n_steps=32, batch_size=64, n_epochs=1, seed=0, device="cpu")
     model.learn(256)
