@@ -65,15 +65,20 @@ def stack_problems(installed: Mapping[str, str | None], bounds: Mapping[str, Spe
     for name, specifier in bounds.items():
         version = installed.get(name)
         if version is None:
-            problems.append(f"{name} is not installed (verified: {name}{specifier})")
+            problems.append(f"{name} is not installed (verified: {name}{_lower_first(specifier)})")
             continue
         try:
             inside = specifier.contains(Version(version), prereleases=True)
         except InvalidVersion:
             inside = False
         if not inside:
-            problems.append(f"{name} {version} is outside the verified {name}{specifier}")
+            problems.append(f"{name} {version} is outside the verified {name}{_lower_first(specifier)}")
     return problems
+
+
+def _lower_first(specifier: SpecifierSet) -> str:
+    """``>=1.8,<1.9`` rather than packaging's alphabetical ``<1.9,>=1.8``."""
+    return ",".join(sorted((str(s) for s in specifier), key=lambda s: not s.startswith(">")))
 
 
 def check_stack(installed: Mapping[str, str | None] | None = None,
