@@ -1,21 +1,29 @@
-"""Learnability check: SB3 PPO on a Newton task on the CPU, scored like every agent here.
+"""Learnability check and failure-aware reference: SB3 PPO on a Newton task on the CPU, scored like
+every agent here, on the nominal and on the broken robot.
 
     OMP_NUM_THREADS=1 python examples/ppo_baseline.py --steps 1000000 --threads 1
     OMP_NUM_THREADS=1 python examples/ppo_baseline.py --task PlanetaryTraversal-v0 --steps 1000000
+    OMP_NUM_THREADS=1 python examples/ppo_baseline.py --broken --option "target_step=(0.02, 0.08)"
 
 The envs are the examples' (``examples/tasks.make_env``: each task's ``TASK_OPTIONS`` and reward
-scale), so PPO sees the tasks as the DreamerV3 runs of ``pretrain.py`` do.
+scale), so PPO sees the tasks as the DreamerV3 runs of ``pretrain.py`` do; ``--option KEY=VALUE``
+overrides a task option (the value is a Python literal). ``--broken`` trains on the robot with the
+task's failure: the failure-aware reference, which shows whether the failure can be recovered.
 
 Settings suit bounded thrust commands: a small initial action std (``log_std_init=-1``: std 0.37,
 so early commands mostly stay in [-1, 1] instead of saturating), short rollouts per world
 (16 worlds x 128 steps) and a discount of 0.98 (a 5 s horizon at 10 Hz). The policy is scored
-on fresh randomised worlds with ``sb3_dreamer.evaluation.evaluate_progress`` (one 30 s episode
-per world, deterministic), beside coasting (zero action) on the same worlds.
+on fresh randomised worlds with ``sb3_dreamer.evaluation.evaluate_progress`` (one episode per
+world, deterministic), nominal and broken, beside zero action on the same worlds; ``--csv``
+appends the scores as one row.
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
+import csv
+import pathlib
 import time
 
 import numpy as np
@@ -61,29 +69,52 @@ class PrintProgress(BaseCallback):
         return True
 
 
-def score(task: str, policy, seed: int, worlds: int) -> float:
+def score(task: str, policy, seed: int, worlds: int, broken: bool, options: dict) -> float:
     """Mean episode progress of ``policy`` on ``worlds`` fresh randomised worlds (one episode each)."""
-    env = make_env(task, broken=False, num_envs=worlds, seed=seed, device="cpu")
+    env = make_env(task, broken=broken, num_envs=worlds, seed=seed, device="cpu", **options)
     scores = evaluate_progress(policy, env, n_episodes=worlds, deterministic=True)
     env.close()
     return float(np.mean(scores))
 
 
-def main() -> None:
+def task_option(text: str) -> tuple[str, object]:
+    """``KEY=VALUE`` with a Python-literal value, e.g. ``target_step=(0.02, 0.08)``."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.isidentifier():
+        raise argparse.ArgumentTypeError(f"--option wants KEY=VALUE, got {text!r}")
+    try:
+        return key, ast.literal_eval(value)
+    except (ValueError, SyntaxError) as error:
+        raise argparse.ArgumentTypeError(f"--option {key}: {value!r} is not a Python literal") from error
+
+
+def positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
+    return value
+
+
+def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", choices=NEWTON_TASKS, default="OrbitalNavigation-v0")
-    parser.add_argument("--steps", type=int, default=1_000_000)
-    parser.add_argument("--worlds", type=int, default=16)
-    parser.add_argument("--n-steps", type=int, default=128, help="rollout length per world")
+    parser.add_argument("--steps", type=positive, default=1_000_000)
+    parser.add_argument("--worlds", type=positive, default=16)
+    parser.add_argument("--n-steps", type=positive, default=128, help="rollout length per world")
     parser.add_argument("--log-std-init", type=float, default=-1.0)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--eval-worlds", type=int, default=32)
-    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--eval-worlds", type=positive, default=32)
+    parser.add_argument("--threads", type=positive, default=1)
+    parser.add_argument("--broken", action="store_true", help="train on the robot with the task's failure")
+    parser.add_argument("--option", type=task_option, action="append", default=[], metavar="KEY=VALUE",
+                        help="override a task option (repeatable)")
     parser.add_argument("--save", default=None, help="path to save the trained policy")
-    args = parser.parse_args()
+    parser.add_argument("--csv", type=pathlib.Path, default=None, help="append the scores to this CSV")
+    args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
+    options = dict(args.option)
 
-    env = make_env(args.task, broken=False, num_envs=args.worlds, seed=args.seed, device="cpu")
+    env = make_env(args.task, broken=args.broken, num_envs=args.worlds, seed=args.seed, device="cpu", **options)
     model = PPO("MultiInputPolicy", env, n_steps=args.n_steps, batch_size=512, n_epochs=10, gamma=0.98,
                 gae_lambda=0.95, learning_rate=3e-4, clip_range=0.2, ent_coef=0.0, seed=args.seed,
                 policy_kwargs=dict(log_std_init=args.log_std_init, net_arch=[128, 128]), device="cpu")
@@ -94,11 +125,24 @@ def main() -> None:
     if args.save:
         model.save(args.save)
     eval_seed = 10_000 + args.seed
-    ppo = score(args.task, model, eval_seed, args.eval_worlds)
-    coasting = score(args.task, ZeroAction(env.action_space.shape[0]), eval_seed, args.eval_worlds)
-    print(f"{args.task}: PPO progress {ppo:.3f} vs zero action {coasting:.3f} over {args.eval_worlds} worlds after "
-          f"{args.steps} steps ({minutes:.1f} min, {args.threads} thread(s), {args.worlds} worlds x "
-          f"{args.n_steps}-step rollouts, log_std_init {args.log_std_init})")
+    zero = ZeroAction(env.action_space.shape[0])
+    row = {"task": args.task, "options": repr(options), "trained_on": "broken" if args.broken else "nominal",
+           "seed": args.seed, "steps": args.steps, "eval_worlds": args.eval_worlds, "minutes": round(minutes, 1)}
+    for robot, broken in (("nominal", False), ("broken", True)):
+        row[f"ppo_{robot}"] = round(score(args.task, model, eval_seed, args.eval_worlds, broken, options), 4)
+        row[f"zero_{robot}"] = round(score(args.task, zero, eval_seed, args.eval_worlds, broken, options), 4)
+    print(f"{args.task} {options or ''}: PPO trained on the {row['trained_on']} robot scores "
+          f"{row['ppo_nominal']:.3f} nominal, {row['ppo_broken']:.3f} broken (zero action {row['zero_nominal']:.3f} / "
+          f"{row['zero_broken']:.3f}) over {args.eval_worlds} fresh worlds after {args.steps} steps "
+          f"({minutes:.1f} min, {args.threads} thread(s), {args.worlds} worlds x {args.n_steps}-step rollouts)")
+    if args.csv:
+        new = not args.csv.exists()
+        with args.csv.open("a", newline="") as file:
+            writer = csv.DictWriter(file, fieldnames=list(row))
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
+    return row
 
 
 if __name__ == "__main__":

@@ -176,9 +176,10 @@ class ScaledObservation(VecEnvWrapper):
 
 
 def make_env(task: str, broken: bool, num_envs: int = 1, seed: int | None = None,
-             randomize: bool = True, device: str | None = None) -> VecEnv:
-    """``num_envs`` worlds of ``task`` with its ``TASK_OPTIONS``, its failure mode when ``broken``,
-    rewards scaled by ``REWARD_SCALES`` and observations by ``OBSERVATION_SCALES``.
+             randomize: bool = True, device: str | None = None, **options) -> VecEnv:
+    """``num_envs`` worlds of ``task`` with its ``TASK_OPTIONS`` (``options`` override them), its
+    failure mode when ``broken``, rewards scaled by ``REWARD_SCALES`` and observations by
+    ``OBSERVATION_SCALES``.
 
     Tasks are randomised (pre-training) unless ``randomize`` is False; the paper adapts on
     one nominal-physics world, so examples pass ``randomize=False`` with ``broken=True``.
@@ -186,6 +187,8 @@ def make_env(task: str, broken: bool, num_envs: int = 1, seed: int | None = None
     if task not in DEGRADATIONS:
         raise ValueError(f"unknown task {task!r}; choose one of {sorted(DEGRADATIONS)}")
     if task == "PointReach":
+        if options:
+            raise ValueError(f"PointReach takes no task options, got {sorted(options)}")
         gain = -0.3 if broken else 0.3
         env = DummyVecEnv([lambda: PointReach(gain, randomize)] * num_envs)
         env.seed(seed)
@@ -193,7 +196,7 @@ def make_env(task: str, broken: bool, num_envs: int = 1, seed: int | None = None
     from newton_tasks import make_vec_env
 
     env = make_vec_env(task, num_envs=num_envs, device=device, seed=seed, randomize=randomize,
-                       degradation=DEGRADATIONS[task] if broken else None, **TASK_OPTIONS.get(task, {}))
+                       degradation=DEGRADATIONS[task] if broken else None, **{**TASK_OPTIONS.get(task, {}), **options})
     if task in OBSERVATION_SCALES:
         env = ScaledObservation(env, OBSERVATION_SCALES[task])
     return ScaledReward(env, REWARD_SCALES[task]) if task in REWARD_SCALES else env
