@@ -7,7 +7,9 @@ observation holds the previous action ``a_{t-1}``, as in SRB (``observed_action=
 ``a_t`` instead, which makes the action-rate terms a function of observation and action).
 
 Progress is ``P = exp(-d^2 / (2 * 0.5^2))`` per step for the distance ``d`` to the target, and the
-episode scores its mean. Doing nothing is not worth 0 here: the target starts at the craft and drifts
+episode scores its mean; ``track_attitude=True`` scores the pose instead (the paper's target pose),
+multiplying ``P`` by a Gaussian of the angle to the target's orientation, which turns toward the
+target's direction of travel. Doing nothing is not worth 0 here: the target starts at the craft and drifts
 away at 2.5-10 cm/s, so coasting (zero action) scores about 0.25 and uniform random action about 0.18
 (``examples/task_baselines.py``); a tracking controller scores about 0.95.
 """
@@ -27,6 +29,7 @@ from ..geometry import quat_between, quat_from_rpy, rot6d
 from ..randomization import Randomization
 from ..robots import spacecraft
 from ..task import Sim, Task, TaskConfig
+from ..validation import check_real
 
 REWARD_NORMALISER = 52.0
 PRECISION_SCALE = 0.5
@@ -52,6 +55,10 @@ class OrbitalNavigationConfig(TaskConfig):
         reset_angular_velocity: start angular velocity in U(-w, w) rad/s per axis.
         observed_action: ``"previous"`` (SRB): the ``state`` observation holds ``a_{t-1}``, the action
             before the one just applied; ``"current"``: it holds ``a_t``, the action just applied.
+        track_attitude: score the pose, not the position only: progress and the reward's precision
+            terms are multiplied by ``exp(-theta^2 / (2 * attitude_scale^2))`` for the angle ``theta``
+            [rad] between the craft's and the target's orientation (the paper tracks a target pose).
+        attitude_scale: radians, the width of that attitude Gaussian.
     """
 
     physics_dt: float = 0.025
@@ -66,9 +73,12 @@ class OrbitalNavigationConfig(TaskConfig):
     reset_velocity: float = 0.05
     reset_angular_velocity: float = math.radians(5.0)
     observed_action: str = "previous"
+    track_attitude: bool = False
+    attitude_scale: float = 0.5
 
     def validate(self) -> None:
         super().validate()
+        check_real(f"{type(self).__qualname__}.attitude_scale", self.attitude_scale, low=0.0, low_open=True)
         if self.observed_action not in OBSERVED_ACTIONS:
             raise ValueError(f"observed_action must be one of {sorted(OBSERVED_ACTIONS)}, got {self.observed_action!r}")
 
@@ -116,9 +126,19 @@ def orbital_progress(distance: float):
 
 
 @wp.func
-def orbital_reward(rate: float, magnitude: float, angular_speed: float, distance: float, speed: float):
-    """Sum of SRB's eight terms (unnormalised) from the mean squared action change and action, |omega|, d, |v|."""
-    p = orbital_progress(distance)
+def attitude_precision(rot: wp.quat, target: wp.quat, scale: float):
+    """``exp(-theta^2 / (2 * scale^2))`` for the angle ``theta`` [rad] from orientation ``rot`` to ``target``."""
+    relative = wp.quat_inverse(rot) * target
+    theta = 2.0 * wp.acos(wp.min(wp.abs(relative[3]), 1.0))
+    return wp.exp(-theta * theta / (2.0 * scale * scale))
+
+
+@wp.func
+def orbital_reward(rate: float, magnitude: float, angular_speed: float, distance: float, speed: float,
+                   attitude: float):
+    """Sum of SRB's eight terms (unnormalised) from the mean squared action change and action, |omega|, d,
+    |v|; ``attitude`` (1 when the attitude is not tracked) multiplies the position precision ``p``."""
+    p = orbital_progress(distance) * attitude
     r = rewards.log_cosh(rate, -4.0, 8.0)
     r += rewards.log_cosh(magnitude, -1.0, 4.0)
     r += rewards.log_cosh(angular_speed, -2.0, 8.0)
@@ -135,7 +155,7 @@ def _evaluate_kernel(
     root_body: wp.array[wp.int32], body_q: wp.array[wp.transform], body_qd: wp.array[wp.spatial_vector],
     gravity: wp.array[wp.vec3], control_dt: float,
     actions: wp.array2d[float], last_actions: wp.array2d[float],
-    target_position: wp.array[wp.vec3],
+    target_position: wp.array[wp.vec3], target_rotation: wp.array[wp.quat], attitude_scale: float,
     prev_velocity: wp.array[wp.vec3], imu_acceleration: wp.array[wp.vec3], observe_current: int,
     observed_actions: wp.array2d[float],
     reward: wp.array[float], progress: wp.array[float], terminated: wp.array[wp.bool],
@@ -162,8 +182,11 @@ def _evaluate_kernel(
     rate = rate / float(n)
     magnitude = magnitude / float(n)
     d = wp.length(target_position[w] - wp.transform_get_translation(X))
-    reward[w] = orbital_reward(rate, magnitude, wp.length(omega), d, wp.length(v)) / REWARD_NORMALISER
-    progress[w] = orbital_progress(d)
+    attitude = float(1.0)
+    if attitude_scale > 0.0:
+        attitude = attitude_precision(rot, target_rotation[w], attitude_scale)
+    reward[w] = orbital_reward(rate, magnitude, wp.length(omega), d, wp.length(v), attitude) / REWARD_NORMALISER
+    progress[w] = orbital_progress(d) * attitude
     terminated[w] = False
 
 
@@ -304,8 +327,9 @@ class OrbitalNavigation(Task):
         s = self.sim.state
         wp.launch(_evaluate_kernel, dim=self.num_worlds, device=self.sim.device, inputs=[
             self.root_bodies, s.body_q, s.body_qd, self.sim.model.gravity, self.config.control_dt,
-            self.actions, self.last_actions, self.target_position, self.prev_velocity, self.imu_acceleration,
-            OBSERVED_ACTIONS[self.config.observed_action],
+            self.actions, self.last_actions, self.target_position, self.target_rotation,
+            self.config.attitude_scale if self.config.track_attitude else 0.0, self.prev_velocity,
+            self.imu_acceleration, OBSERVED_ACTIONS[self.config.observed_action],
         ], outputs=[self.observed_actions, self.reward, self.progress, self.terminated])
 
     def observe(self) -> None:

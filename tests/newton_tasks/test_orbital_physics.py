@@ -231,3 +231,26 @@ def test_task_baselines_prints_one_line_per_task(monkeypatch, capsys, tmp_path):
     zero, random, scripted, degraded = map(float, match.groups())
     assert scripted > 0.9 and scripted > max(zero, random) + 0.5 and degraded < scripted - 0.2
     assert "| `OrbitalNavigation-v0` |" in (tmp_path / "table.md").read_text()
+
+
+def _angle_between(q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Rotation angle from xyzw quaternions ``q`` to ``r`` (rows)."""
+    return 2.0 * np.arccos(np.clip(np.abs(np.sum(q * r, axis=1)), 0.0, 1.0))
+
+
+def test_tracking_the_attitude_scales_progress_by_the_attitude_precision():
+    """Same worlds, same zero action: with ``track_attitude`` each world's progress is the position
+    progress times exp(-theta^2 / (2 * 0.5^2)) for its angle to the target's orientation."""
+    progress, angles = {}, None
+    for track in (False, True):
+        env = make_vec_env("OrbitalNavigation-v0", num_envs=8, device="cpu", seed=3, randomize=False,
+                           track_attitude=track)
+        env.reset()
+        _, _, _, infos = env.step(np.zeros((8, 12), np.float32))
+        progress[track] = np.array([info["progress"] for info in infos])
+        task = env.task
+        craft = task.sim.state.body_q.numpy()[task.root_bodies.numpy(), 3:]
+        angles = _angle_between(craft, task.target_rotation.numpy())
+        env.close()
+    np.testing.assert_allclose(progress[True], progress[False] * np.exp(-angles**2 / (2 * 0.5**2)), atol=1e-4)
+    assert (progress[True] < progress[False] - 0.05).mean() > 0.5  # random start attitudes cost progress

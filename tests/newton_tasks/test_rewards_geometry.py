@@ -109,7 +109,7 @@ def np_hyperbolic(e, w, s):
 @wp.kernel
 def _orbital_kernel(x: wp.array2d[float], out: wp.array2d[float]):
     i = wp.tid()
-    out[i, 0] = orbital_navigation.orbital_reward(x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4])
+    out[i, 0] = orbital_navigation.orbital_reward(x[i, 0], x[i, 1], x[i, 2], x[i, 3], x[i, 4], 1.0)
     out[i, 1] = orbital_navigation.orbital_progress(x[i, 3])
 
 
@@ -209,3 +209,27 @@ def test_traversal_progress_on_hand_made_states():
     x[:, 4], x[:, 1], x[:, 5] = states[:, 0], states[:, 1], states[:, 2]
     progress = run_traversal(x)[:, 1]
     np.testing.assert_allclose(progress, [0.0, 1.0, 1.0, 0.5, np.exp(-1.0), 0.0], atol=1e-5)
+
+
+@wp.kernel
+def _attitude_kernel(base: wp.array[wp.quat], axes: wp.array[wp.vec3], angles: wp.array[float],
+                     out: wp.array2d[float]):
+    i = wp.tid()
+    target = base[i] * wp.quat_from_axis_angle(wp.normalize(axes[i]), angles[i])
+    out[i, 0] = orbital_navigation.attitude_precision(base[i], target, 0.5)
+    out[i, 1] = orbital_navigation.attitude_precision(base[i], -target, 0.5)  # the same rotation
+
+
+def test_attitude_precision_is_a_gaussian_of_the_rotation_angle():
+    rng = np.random.default_rng(1)
+    n = 256
+    base = rng.normal(size=(n, 4))
+    base /= np.linalg.norm(base, axis=1, keepdims=True)
+    angles = rng.uniform(0.0, np.pi, n)
+    out = wp.zeros((n, 2), dtype=float, device="cpu")
+    wp.launch(_attitude_kernel, dim=n, device="cpu", outputs=[out], inputs=[
+        wp.array(base, dtype=wp.quat, device="cpu"), wp.array(rng.normal(size=(n, 3)), dtype=wp.vec3, device="cpu"),
+        wp.array(angles, dtype=float, device="cpu")])
+    expected = np.exp(-angles**2 / (2 * 0.5**2))
+    np.testing.assert_allclose(out.numpy()[:, 0], expected, atol=2e-3)
+    np.testing.assert_allclose(out.numpy()[:, 1], expected, atol=2e-3)

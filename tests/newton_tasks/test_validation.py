@@ -28,6 +28,8 @@ ORBITAL = "OrbitalNavigation-v0"
     ({"substeps": 1.5}, r"substeps must be an integer >= 1, got 1\.5"),
     ({"thrust": math.inf}, r"thrust must be a finite number, got inf"),
     ({"target_step": (0.01,)}, r"target_step must be a tuple of 2 items"),
+    ({"track_attitude": 1}, r"track_attitude must be a bool, got 1"),
+    ({"attitude_scale": 0.0}, r"attitude_scale must be a finite number > 0\.0, got 0\.0"),
     ({"device": "gpu"}, r"device must be one of .*'cpu'.*got 'gpu'"),
     ({"device": 0}, r"device must be a str, a torch.device or None, got 0"),
     ({"seed": -1}, r"seed must be an integer >= 0 and <= 4294967295, got -1"),
