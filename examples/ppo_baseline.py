@@ -21,7 +21,6 @@ appends the scores as one row.
 from __future__ import annotations
 
 import argparse
-import ast
 import csv
 import pathlib
 import time
@@ -32,7 +31,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_dreamer.evaluation import ProgressCallback, evaluate_progress
-from tasks import DEGRADATIONS, make_env
+from tasks import DEGRADATIONS, make_env, task_option
 
 NEWTON_TASKS = [task for task in DEGRADATIONS if task != "PointReach"]
 
@@ -75,17 +74,6 @@ def score(task: str, policy, seed: int, worlds: int, broken: bool, options: dict
     scores = evaluate_progress(policy, env, n_episodes=worlds, deterministic=True)
     env.close()
     return float(np.mean(scores))
-
-
-def task_option(text: str) -> tuple[str, object]:
-    """``KEY=VALUE`` with a Python-literal value, e.g. ``target_step=(0.02, 0.08)``."""
-    key, sep, value = text.partition("=")
-    if not sep or not key.isidentifier():
-        raise argparse.ArgumentTypeError(f"--option wants KEY=VALUE, got {text!r}")
-    try:
-        return key, ast.literal_eval(value)
-    except (ValueError, SyntaxError) as error:
-        raise argparse.ArgumentTypeError(f"--option {key}: {value!r} is not a Python literal") from error
 
 
 def positive(text: str) -> int:

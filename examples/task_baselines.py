@@ -33,6 +33,7 @@ from sb3_dreamer.evaluation import evaluate_progress
 from scripted_rover import ScriptedRover
 from scripted_screwdriver import ScriptedScrewdriver
 from scripted_spacecraft import ScriptedSpacecraft
+from tasks import task_option
 
 POLICIES = ("zero", "random", "scripted", "degraded")
 
@@ -137,11 +138,11 @@ def episode_returns(task_id: str, policy: Policy, worlds: int, seed: int, overri
 
 
 def reference_scores(task_id: str, worlds: int, seed: int, names: tuple[str, ...] = POLICIES,
-                     episode_steps: int | None = None) -> dict[str, float]:
+                     episode_steps: int | None = None, options: dict[str, Any] | None = None) -> dict[str, float]:
     """Mean episode progress of each policy in ``names`` on the same ``worlds`` seeded worlds;
-    ``episode_steps`` shortens the task's episodes."""
+    ``episode_steps`` shortens the task's episodes and ``options`` override task options."""
     spec = TASKS[task_id]
-    overrides = dict(spec.get("overrides", {}))
+    overrides = {**spec.get("overrides", {}), **(options or {})}
     if episode_steps is not None:
         overrides["episode_steps"] = episode_steps
     action_dim = get_task_class(task_id).action_dim
@@ -185,6 +186,8 @@ def main() -> None:
                         help="print full-episode returns of zero, random and scripted action instead")
     parser.add_argument("--action-noise", type=float, nargs="*", default=[], metavar="STD",
                         help="with --returns: also the scripted controller with Gaussian action noise of each std")
+    parser.add_argument("--option", type=task_option, action="append", default=[], metavar="KEY=VALUE",
+                        help="override a task option of every task run (repeatable)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     if args.returns:
@@ -196,7 +199,8 @@ def main() -> None:
     for task_id in args.tasks:
         start = time.perf_counter()
         episode_steps = round(args.traversal_seconds / 0.04) if task_id == "PlanetaryTraversal-v0" else None
-        results[task_id] = reference_scores(task_id, args.worlds, args.seed, episode_steps=episode_steps)
+        results[task_id] = reference_scores(task_id, args.worlds, args.seed, episode_steps=episode_steps,
+                                            options=dict(args.option))
         print(f"{task_id}: {time.perf_counter() - start:.0f} s", flush=True)
     if args.out is not None:
         args.out.write_text(markdown(results, args.worlds, args.traversal_seconds))

@@ -11,11 +11,11 @@ import pytest
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "examples"))
 import ppo_baseline  # noqa: E402
-from tasks import make_env  # noqa: E402
+from tasks import make_env, task_option  # noqa: E402
 
 
 def test_task_options_are_python_literals_and_reach_the_env():
-    assert ppo_baseline.task_option("target_step=(0.02, 0.08)") == ("target_step", (0.02, 0.08))
+    assert task_option("target_step=(0.02, 0.08)") == ("target_step", (0.02, 0.08))
     env = make_env("OrbitalNavigation-v0", broken=False, num_envs=1, seed=0, device="cpu", target_step=(0.02, 0.08))
     assert env.task.config.target_step == (0.02, 0.08)
     env.close()
@@ -26,7 +26,7 @@ def test_task_options_are_python_literals_and_reach_the_env():
 @pytest.mark.parametrize("text", ["target_step", "=1", "target_step=(0.02,", "2x=1"])
 def test_malformed_options_are_refused(text):
     with pytest.raises(Exception, match="--option"):
-        ppo_baseline.task_option(text)
+        task_option(text)
 
 
 def test_a_short_run_on_the_broken_robot_scores_both_robots_into_the_csv(tmp_path, capsys):
@@ -48,3 +48,20 @@ def test_non_positive_counts_are_refused(capsys):
     with pytest.raises(SystemExit):
         ppo_baseline.main(["--steps", "0"])
     assert "must be a positive integer" in capsys.readouterr().err
+
+
+def test_task_baselines_pass_their_options_to_every_env(monkeypatch):
+    import task_baselines
+
+    seen = []
+
+    def fake_score(task_id, policy, degradation, worlds, seed, overrides):
+        seen.append((degradation, overrides))
+        return 0.5
+
+    monkeypatch.setattr(task_baselines, "score", fake_score)
+    scores = task_baselines.reference_scores("PlanetaryTraversal-v0", 2, 0, names=("scripted", "degraded"),
+                                             episode_steps=50, options={"seized_steer_angle": None})
+    assert scores == {"scripted": 0.5, "degraded": 0.5}
+    expected = {"proprio": "joints", "seized_steer_angle": None, "episode_steps": 50}
+    assert seen == [(None, expected), ("wheel_failure", expected)]

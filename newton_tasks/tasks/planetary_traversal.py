@@ -50,7 +50,8 @@ TERRAINS = ("course", "flat", "incline")
 PROPRIO_SIZES = {"imu": 6, "joints": 6 + 2 * rover.NUM_JOINTS}
 """``proprio`` observation options and their sizes."""
 SEIZED_STEER_ANGLE = math.radians(20.0)
-"""Angle [rad] at which ``wheel_failure`` seizes the front-right steering joint."""
+"""Default angle [rad] at which ``wheel_failure`` seizes the front-right steering joint
+(``PlanetaryTraversalConfig.seized_steer_angle``)."""
 
 LOCK_STIFFNESS = 2.0e4
 """Drive stiffness [N m / rad] that holds a seized joint inside 1 mrad under the ~10 N m loads of
@@ -76,6 +77,8 @@ class PlanetaryTraversalConfig(TaskConfig):
         course: sizes and feature ranges of the course.
         proprio: ``"imu"`` (SRB: IMU acceleration and angular velocity) or ``"joints"`` (also joint
             positions and velocities).
+        seized_steer_angle: radians at which ``wheel_failure`` seizes the front-right steering joint;
+            ``None`` seizes it wherever it is when the failure strikes (the paper's reading).
         solver_iterations, line_search_iterations: MuJoCo-Warp solver limits (MuJoCo's defaults).
             On GPU the slowest world sets the iteration count of all; at 10 / 10 the line search
             sometimes stops early (MuJoCo-Warp prints a warning).
@@ -92,6 +95,7 @@ class PlanetaryTraversalConfig(TaskConfig):
     incline_grade: float = 0.3
     course: TerrainConfig = TerrainConfig()
     proprio: str = "imu"
+    seized_steer_angle: float | None = SEIZED_STEER_ANGLE
     solver_iterations: int = 100
     line_search_iterations: int = 50
 
@@ -385,7 +389,8 @@ class PlanetaryTraversal(Task):
 
     def apply_degradation(self, degradation: Degradation | None, worlds: np.ndarray) -> None:
         """Seize (or free) the degradation's joints in ``worlds``: the steering joint at
-        ``SEIZED_STEER_ANGLE`` (it is moved there now), the wheel where it is (zero speed).
+        ``config.seized_steer_angle`` (it is moved there now; ``None``: where it is), the wheel where
+        it is (zero speed).
 
         A seized joint's drive is made stiff (``LOCK_*``) and its target pinned, so it resists motion;
         its action is ignored by the action kernel.
@@ -401,9 +406,10 @@ class PlanetaryTraversal(Task):
             sel = np.ix_(worlds, joints)
             locked[sel] = 1
             lock_q[sel] = joint_q[coords][sel]
-            if rover.FRONT_RIGHT_STEER in joints:
-                lock_q[worlds, rover.FRONT_RIGHT_STEER] = SEIZED_STEER_ANGLE
-                joint_q[coords[worlds, rover.FRONT_RIGHT_STEER]] = SEIZED_STEER_ANGLE
+            angle = self.config.seized_steer_angle
+            if rover.FRONT_RIGHT_STEER in joints and angle is not None:
+                lock_q[worlds, rover.FRONT_RIGHT_STEER] = angle
+                joint_q[coords[worlds, rover.FRONT_RIGHT_STEER]] = angle
                 joint_qd[self.dof_index_np[sel]] = 0.0
                 state.joint_q.assign(joint_q)
                 state.joint_qd.assign(joint_qd)

@@ -113,6 +113,26 @@ def test_wheel_failure_changes_straight_line_drift(flat_drive):
     assert flat_drive["steer_q"][3, 1] == pytest.approx(SEIZED_STEER_ANGLE, abs=1e-3)
 
 
+def test_without_a_fixed_angle_the_steer_seizes_where_the_failure_finds_it():
+    env = make_vec_env(TASK, num_envs=2, device="cpu", randomize=False, seed=0, terrain="flat", proprio="joints",
+                       seized_steer_angle=None)
+    env.reset()
+    actions = np.zeros((2, 12), np.float32)
+    actions[:, rover.FRONT_RIGHT_STEER] = 0.5  # turn the steer for a while
+    for _ in range(25):
+        obs, *_ = env.step(actions)
+    at_failure = joint_positions(obs)[:, rover.FRONT_RIGHT_STEER].copy()
+    assert np.all(np.abs(at_failure) > 0.3)
+    env.set_degradation("wheel_failure", worlds=[1])
+    actions[:, rover.FRONT_RIGHT_STEER] = -1.0  # then command it back hard
+    for _ in range(25):
+        obs, *_ = env.step(actions)
+    steer = joint_positions(obs)[:, rover.FRONT_RIGHT_STEER]
+    assert steer[1] == pytest.approx(at_failure[1], abs=2e-3)
+    assert steer[0] < at_failure[0] - 0.3, "the healthy world's steer follows its action"
+    env.close()
+
+
 def test_wheel_failure_switches_off_at_run_time(flat_drive):
     env = flat_drive["env"]
     env.set_degradation(None)
