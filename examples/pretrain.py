@@ -23,6 +23,7 @@ with the task's zero-action, random-action and scripted-controller levels on the
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import pathlib
 import time
@@ -35,7 +36,7 @@ from gymnasium import spaces
 from protocol import PROTOCOLS, Protocol, select_protocol
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
-from tasks import DEGRADATIONS, OBSERVATION_SCALES, REWARD_SCALES, TASK_OPTIONS, in_task_units, make_env
+from tasks import DEGRADATIONS, OBSERVATION_SCALES, REWARD_SCALES, TASK_OPTIONS, in_task_units, make_env, task_option
 
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.checkpoint import CheckpointEvery, RunFolder
@@ -75,7 +76,7 @@ def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int
              device: str = "auto", tensorboard_log: str | None = None, progress_bar: bool = False,
              run: RunFolder | None = None, checkpoint_every: int = 0, checkpoint_replay: bool = False,
              resume_run: bool = False, callbacks: list[BaseCallback] | None = None,
-             init: pathlib.Path | None = None) -> DreamerV3:
+             init: pathlib.Path | None = None, options: dict[str, Any] | None = None) -> DreamerV3:
     """A DreamerV3 trained for ``steps`` env steps on ``task`` (the broken robot when ``broken``:
     the paper's agent retrained from scratch); data-parallel over ``num_envs`` worlds under torchrun.
 
@@ -86,18 +87,22 @@ def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int
     counters instead of a new one, and trains on up to ``steps``. A new run's first
     ``protocol.demonstrations[task]`` steps are the task's scripted controller acting
     (``DreamerV3.learn_from_demonstrations``); a run resumed from a checkpoint without its replay
-    starts with as many again, so its replay holds them as the original's did.
+    starts with as many again, so its replay holds them as the original's did. ``options``
+    override the task's ``TASK_OPTIONS`` and are part of the run's settings.
     """
     context = init_distributed(device)
     if num_envs % context.world_size:
         raise ValueError(f"{num_envs} worlds do not split evenly over {context.world_size} ranks")
     if (checkpoint_every or resume_run) and run is None:
         raise ValueError("checkpoints and resuming need a run folder (run=RunFolder(...))")
+    options = options or {}
     env = make_env(task, broken=broken, num_envs=num_envs // context.world_size, seed=seed + context.rank,
-                   device=context.device)
+                   device=context.device, **options)
     demo_steps = 0 if init is not None else protocol.demonstrations.get(task, 0)
+    task_options = {**TASK_OPTIONS.get(task, {}), **options}
     settings = {"task": task, "envs": num_envs, "seed": seed, "broken": broken,
-                "options": TASK_OPTIONS.get(task, {}), "demonstrations": demo_steps, "model": protocol.model_for(task),
+                "options": json.loads(json.dumps(task_options)),  # as the run folder's JSON holds them
+                "demonstrations": demo_steps, "model": protocol.model_for(task),
                 "reward_scale": REWARD_SCALES.get(task, 1.0), "observation_scales": observation_scales(task)}
     model = resume(run, env, context, settings, tensorboard_log) if resume_run else None
     resumed = model is not None
@@ -119,7 +124,7 @@ def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int
     else:
         shown = max(min(demo_steps, steps) - model.num_timesteps, 0)
     if shown:
-        demo = in_task_units(task_baselines.demonstrator(task, TASK_OPTIONS.get(task)), env)
+        demo = in_task_units(task_baselines.demonstrator(task, task_options), env)
         model.learn_from_demonstrations(demo, shown,
                                         action_noise=protocol.demonstration_noise.get(task, 0.0), callback=callback,
                                         tb_log_name=task, reset_num_timesteps=fresh, progress_bar=progress_bar)
@@ -137,17 +142,18 @@ def _is_main_rank() -> bool:
 
 def learning_curve(task: str, args: argparse.Namespace) -> LearningCurve:
     """The evaluation callback of ``--eval-every``: fresh seeded nominal worlds, rows in ``<run-dir>/curve.csv``."""
-    eval_env = make_env(task, broken=False, num_envs=args.eval_worlds, seed=EVAL_SEED)
+    eval_env = make_env(task, broken=False, num_envs=args.eval_worlds, seed=EVAL_SEED, **dict(args.option))
     return LearningCurve(eval_env, args.run_dir / "curve.csv", args.eval_every, seed=EVAL_SEED,
                          resume=args.resume or args.init is not None, verbose=1)
 
 
-def reference_levels(task: str, worlds: int) -> dict[str, float]:
+def reference_levels(task: str, worlds: int, options: dict[str, Any] | None = None) -> dict[str, float]:
     """Zero-action, random-action and scripted-controller progress on the evaluation worlds of a
     Newton task, labelled for the plot; none for the toy, which has no scripted controller."""
     if task not in task_baselines.TASKS:
         return {}
-    scores = task_baselines.reference_scores(task, worlds, EVAL_SEED, names=("zero", "random", "scripted"))
+    scores = task_baselines.reference_scores(task, worlds, EVAL_SEED, names=("zero", "random", "scripted"),
+                                             options=options)
     labels = {"zero": "zero action", "random": "random action", "scripted": "scripted controller"}
     return {f"{labels[name]} ({value:.2f})": value for name, value in scores.items()}
 
@@ -173,6 +179,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--eval-every", type=int, default=0, metavar="N",
                         help="score the deterministic policy every N env steps into <run-dir>/curve.csv; 0: never")
     parser.add_argument("--eval-worlds", type=int, default=16, help="evaluation worlds, one episode each")
+    parser.add_argument("--option", type=task_option, action="append", default=[], metavar="KEY=VALUE",
+                        help="override a task option for training and evaluation (repeatable; part of the run's settings)")
     args = parser.parse_args(argv)
     for name in ("checkpoint_every", "eval_every"):
         if getattr(args, name) < 0:
@@ -195,13 +203,15 @@ def main(argv: list[str] | None = None) -> None:
     model = pretrain(protocol, task, steps, args.envs or protocol.pretrain_envs, args.seed,
                      device=args.device, tensorboard_log=args.tensorboard_log, progress_bar=args.progress_bar,
                      run=run, checkpoint_every=args.checkpoint_every, checkpoint_replay=args.checkpoint_replay,
-                     resume_run=args.resume, callbacks=[curve] if curve else None, init=args.init)
+                     resume_run=args.resume, callbacks=[curve] if curve else None, init=args.init,
+                     options=dict(args.option))
     model.save(args.out)  # rank 0 writes; the other ranks' save is a no-op
     if model.rank == 0:
         print(f"pre-trained on {task} for {steps} steps in {time.perf_counter() - start:.0f} s -> {args.out}")
     if curve is not None:
         png = args.out.parent / f"{args.out.stem}_curve.png"
-        plot_curves(png, {f"DreamerV3, {args.preset} preset": curve.path}, reference_levels(task, args.eval_worlds),
+        plot_curves(png, {f"DreamerV3, {args.preset} preset": curve.path},
+                    reference_levels(task, args.eval_worlds, dict(args.option)),
                     title=f"{task}: pre-training on randomised worlds")
         print(f"learning curve -> {curve.path}, {png}")
     if dist.is_initialized():

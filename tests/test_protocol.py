@@ -174,3 +174,26 @@ def test_in_task_units_leaves_a_demonstrator_alone_where_nothing_is_scaled():
         return obs
 
     assert in_task_units(shown, make_env("PointReach", broken=False, num_envs=1)) is shown
+
+
+def test_pretrain_task_options_reach_the_env_and_are_part_of_the_runs_settings(tmp_path):
+    """``--option`` values train the env, are stored as the run folder's JSON holds them, resume
+    the run when given again, and refuse to resume it when they differ."""
+    from pretrain import pretrain
+
+    from sb3_dreamer.checkpoint import RunFolder
+
+    protocol = dataclasses.replace(
+        CPU, model=dict(size="debug", batch_size=4, batch_length=16, train_ratio=16.0, compile=False,
+                        buffer_size=2_000))
+    run = RunFolder(tmp_path / "run")
+    options = {"track_attitude": True, "target_step": (0.02, 0.08)}
+    model = pretrain(protocol, "OrbitalNavigation-v0", steps=100, num_envs=2, seed=0, run=run, checkpoint_every=100,
+                     options=options)
+    assert model.env.get_attr("config")[0].target_step == (0.02, 0.08)
+    assert run.latest().metadata["options"] == {"track_attitude": True, "target_step": [0.02, 0.08]}
+    resumed = pretrain(protocol, "OrbitalNavigation-v0", steps=120, num_envs=2, seed=0, run=run, resume_run=True,
+                       options=options)
+    assert resumed.num_timesteps == 120
+    with pytest.raises(ValueError, match="started with"):
+        pretrain(protocol, "OrbitalNavigation-v0", steps=140, num_envs=2, seed=0, run=run, resume_run=True)
