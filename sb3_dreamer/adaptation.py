@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+import gymnasium as gym
 import numpy as np
 import torch
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
@@ -97,6 +98,16 @@ class FreezePolicy:
             module.requires_grad_(True)
             params.extend(module.parameters())
         return params
+
+
+class RewardFreeEnv(gym.Wrapper):
+    """Withholds the reward of a single Gymnasium env: it is never read and NaN is returned in its
+    place. Adaptation puts it below SB3's ``Monitor``, which then counts episode lengths and times
+    without touching the reward."""
+
+    def step(self, action):
+        obs, _withheld, terminated, truncated, info = self.env.step(action)
+        return obs, float("nan"), terminated, truncated, info
 
 
 class RewardFreeVecEnv(VecEnvWrapper):

@@ -11,6 +11,7 @@ import warnings
 from collections.abc import Callable
 from typing import Any, TypeVar
 
+import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium import spaces
@@ -21,7 +22,7 @@ from stable_baselines3.common.utils import check_for_correct_spaces, safe_mean
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_dreamer import files
-from sb3_dreamer.adaptation import FreezePolicy, RewardFreeVecEnv, steps_for
+from sb3_dreamer.adaptation import FreezePolicy, RewardFreeEnv, RewardFreeVecEnv, steps_for
 from sb3_dreamer.behavior import Actor
 from sb3_dreamer.policies import DreamerPolicy, MlpPolicy, MultiInputPolicy, RecurrentState
 from sb3_dreamer.replay import SequenceReplay
@@ -429,7 +430,8 @@ class DreamerV3(BaseAlgorithm):
         """Keep adapting on ``env`` without ever reading its reward (the paper's method).
 
         ``minutes`` of interaction per world become steps through the env's ``control_dt``
-        (``steps`` overrides). Rewards are withheld by :class:`RewardFreeVecEnv` and the new
+        (``steps`` overrides). Rewards are withheld by :class:`RewardFreeVecEnv` (and, for a single
+        Gymnasium env, :class:`RewardFreeEnv` below SB3's ``Monitor``) and the new
         transitions go to a fresh replay with no reward column. Only the parts ``freeze`` names
         train, at ``world_model_lr``, on its losses; the actor-critic retrains in imagination on
         the frozen reward head at ``train_ratio``, at ``actor_critic_lr`` (default: the model's
@@ -470,6 +472,8 @@ class DreamerV3(BaseAlgorithm):
 
     def _adapt(self, env, minutes, steps, train_ratio, freeze: FreezePolicy, world_model_lr, actor_critic_lr,
                action_noise, policy_anchor, callback, progress_bar, log_interval, tb_log_name, reward_free: bool):
+        if reward_free and isinstance(env, gym.Env):
+            env = RewardFreeEnv(env)  # below the Monitor that _wrap_env adds, which would read the reward
         venv = self._wrap_env(env, self.verbose)
         check_for_correct_spaces(venv, self.observation_space, self.action_space)
         if reward_free:

@@ -235,6 +235,26 @@ def test_poisoned_rewards_adapt_without_error_or_nan(pretrained_path, raising):
         _load(pretrained_path, env).adapt(env, **ADAPT)
 
 
+class PoisonedPointReach(PointReach):
+    """A plain Gymnasium env whose reward raises on any use."""
+
+    def step(self, action):
+        obs, _, terminated, truncated, info = super().step(action)
+        return obs, Poison(), terminated, truncated, info
+
+
+def test_a_plain_gymnasium_env_adapts_reward_free_without_its_reward_being_read(pretrained_path):
+    """SB3's Monitor, which wraps a single env, does float(reward); reward-free adaptation must keep
+    it from ever seeing one, and still count episodes."""
+    model = _load(pretrained_path, PointReach())
+    updates, progress = CountUpdates(), ProgressCallback(control_dt=0.1)
+    model.reward_free_adapt(PoisonedPointReach(), callback=[updates, progress], **ADAPT)
+    assert updates.count >= 10 and "reward" not in model.adaptation_replay.data
+    assert [e.steps for e in progress.tracker.episodes] == [20, 40]
+    with pytest.raises(AssertionError, match="a withheld reward was read"):
+        _load(pretrained_path, PointReach()).adapt(PoisonedPointReach(), **ADAPT)
+
+
 def test_adaptation_replay_holds_the_window_not_the_pretraining_buffer(pretrained_path):
     model = _load(pretrained_path, PointReach(), buffer_size=100_000)
     model.reward_free_adapt(DummyVecEnv([PointReach, PointReach]), **ADAPT)
