@@ -15,6 +15,7 @@ import argparse
 import pathlib
 import time
 
+from cli import non_negative_float, non_negative_int, positive_float, positive_int
 from protocol import PROTOCOLS, Protocol, select_protocol
 from stable_baselines3.common.vec_env import VecEnv
 from tasks import DEGRADATIONS, make_env
@@ -76,14 +77,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--checkpoint", type=pathlib.Path,
                         help="pre-trained agent (default: the shipped one, examples/checkpoints/<task>.zip)")
     parser.add_argument("--mode", choices=MODES, default="reward-free")
-    parser.add_argument("--minutes", type=float, help="interaction time (default: the preset's)")
+    parser.add_argument("--minutes", type=positive_float, help="interaction time (default: the preset's)")
     parser.add_argument("--freeze", help="FreezePolicy preset (default: the preset's for reward-free, all for privileged)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--policy-anchor", type=float, default=0.0,
+    parser.add_argument("--seed", type=non_negative_int, default=0)
+    parser.add_argument("--policy-anchor", type=non_negative_float, default=0.0,
                         help="weight of the KL from the pre-trained actor on imagined states (default 0: none)")
     parser.add_argument("--nominal", action="store_true",
                         help="adapt on the nominal robot instead: a control for what retraining alone does")
-    parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes before and after")
+    parser.add_argument("--episodes", type=positive_int, default=20, help="evaluation episodes before and after")
     parser.add_argument("--device", default="auto", help="torch device of the agent: auto, cpu, cuda")
     parser.add_argument("--out", type=pathlib.Path, help="save the adapted agent here")
     parser.add_argument("--progress-bar", action="store_true")

@@ -31,7 +31,8 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_dreamer.evaluation import ProgressCallback, evaluate_progress
-from tasks import DEGRADATIONS, make_env, task_option
+from cli import non_negative_int, positive_int, task_option
+from tasks import DEGRADATIONS, make_env
 
 NEWTON_TASKS = [task for task in DEGRADATIONS if task != "PointReach"]
 
@@ -76,23 +77,16 @@ def score(task: str, policy, seed: int, worlds: int, broken: bool, options: dict
     return float(np.mean(scores))
 
 
-def positive(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
-    return value
-
-
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", choices=NEWTON_TASKS, default="OrbitalNavigation-v0")
-    parser.add_argument("--steps", type=positive, default=1_000_000)
-    parser.add_argument("--worlds", type=positive, default=16)
-    parser.add_argument("--n-steps", type=positive, default=128, help="rollout length per world")
+    parser.add_argument("--steps", type=positive_int, default=1_000_000)
+    parser.add_argument("--worlds", type=positive_int, default=16)
+    parser.add_argument("--n-steps", type=positive_int, default=128, help="rollout length per world")
     parser.add_argument("--log-std-init", type=float, default=-1.0)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--eval-worlds", type=positive, default=32)
-    parser.add_argument("--threads", type=positive, default=1)
+    parser.add_argument("--seed", type=non_negative_int, default=0)
+    parser.add_argument("--eval-worlds", type=positive_int, default=32)
+    parser.add_argument("--threads", type=positive_int, default=1)
     parser.add_argument("--broken", action="store_true", help="train on the robot with the task's failure")
     parser.add_argument("--option", type=task_option, action="append", default=[], metavar="KEY=VALUE",
                         help="override a task option (repeatable)")

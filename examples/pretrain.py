@@ -36,7 +36,8 @@ from gymnasium import spaces
 from protocol import PROTOCOLS, Protocol, select_protocol
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
-from tasks import DEGRADATIONS, OBSERVATION_SCALES, REWARD_SCALES, TASK_OPTIONS, in_task_units, make_env, task_option
+from cli import non_negative_int, positive_int, task_option
+from tasks import DEGRADATIONS, OBSERVATION_SCALES, REWARD_SCALES, TASK_OPTIONS, in_task_units, make_env
 
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.checkpoint import CheckpointEvery, RunFolder
@@ -162,31 +163,26 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--preset", choices=sorted(PROTOCOLS), default="quick")
     parser.add_argument("--task", choices=sorted(DEGRADATIONS), help="default: the preset's first task")
-    parser.add_argument("--steps", type=int, help="env steps over all worlds (default: the preset's)")
-    parser.add_argument("--envs", type=int, help="parallel worlds (default: the preset's)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--steps", type=positive_int, help="env steps over all worlds (default: the preset's)")
+    parser.add_argument("--envs", type=positive_int, help="parallel worlds (default: the preset's)")
+    parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--device", default="auto", help="torch device of the agent: auto, cpu, cuda")
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("pretrained"), help="checkpoint path (.zip)")
     parser.add_argument("--tensorboard-log", help="TensorBoard log directory")
     parser.add_argument("--progress-bar", action="store_true")
-    parser.add_argument("--checkpoint-every", type=int, default=0, metavar="N",
+    parser.add_argument("--checkpoint-every", type=non_negative_int, default=0, metavar="N",
                         help="save a checkpoint every N env steps (over all worlds) into --run-dir; 0: never")
     parser.add_argument("--checkpoint-replay", action="store_true",
                         help="include the replay in checkpoints (one device only), so a resumed run keeps its data")
     parser.add_argument("--run-dir", type=pathlib.Path, help="checkpoint folder (default: <out>_run beside --out)")
     parser.add_argument("--resume", action="store_true", help="continue from the newest complete checkpoint in --run-dir")
     parser.add_argument("--init", type=pathlib.Path, help="start from this saved model (.zip) instead of a new one")
-    parser.add_argument("--eval-every", type=int, default=0, metavar="N",
+    parser.add_argument("--eval-every", type=non_negative_int, default=0, metavar="N",
                         help="score the deterministic policy every N env steps into <run-dir>/curve.csv; 0: never")
-    parser.add_argument("--eval-worlds", type=int, default=16, help="evaluation worlds, one episode each")
+    parser.add_argument("--eval-worlds", type=positive_int, default=16, help="evaluation worlds, one episode each")
     parser.add_argument("--option", type=task_option, action="append", default=[], metavar="KEY=VALUE",
                         help="override a task option for training and evaluation (repeatable; part of the run's settings)")
     args = parser.parse_args(argv)
-    for name in ("checkpoint_every", "eval_every"):
-        if getattr(args, name) < 0:
-            parser.error(f"--{name.replace('_', '-')} {getattr(args, name)} must be >= 0")
-    if args.eval_worlds < 1:
-        parser.error(f"--eval-worlds {args.eval_worlds} must be >= 1")
     if args.run_dir is None:
         args.run_dir = args.out.parent / f"{args.out.stem}_run"
     return args
@@ -196,11 +192,11 @@ def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     protocol = select_protocol(args.preset)
     task = args.task or protocol.tasks[0]
-    steps = args.steps or protocol.pretrain_steps
+    steps = protocol.pretrain_steps if args.steps is None else args.steps
     run = RunFolder(args.run_dir) if args.checkpoint_every or args.resume else None
     curve = learning_curve(task, args) if args.eval_every and _is_main_rank() else None
     start = time.perf_counter()
-    model = pretrain(protocol, task, steps, args.envs or protocol.pretrain_envs, args.seed,
+    model = pretrain(protocol, task, steps, protocol.pretrain_envs if args.envs is None else args.envs, args.seed,
                      device=args.device, tensorboard_log=args.tensorboard_log, progress_bar=args.progress_bar,
                      run=run, checkpoint_every=args.checkpoint_every, checkpoint_replay=args.checkpoint_replay,
                      resume_run=args.resume, callbacks=[curve] if curve else None, init=args.init,

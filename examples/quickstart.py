@@ -24,6 +24,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from cli import non_negative_int, positive_float, positive_int
 from adapt import CHECKPOINTS, adapt, evaluation_env, load_for_adaptation
 from pretrain import pretrain
 from protocol import PROTOCOLS, select_protocol
@@ -62,9 +63,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--checkpoint", type=pathlib.Path,
                         help="pre-trained agent (default: the shipped one, examples/checkpoints/<task>.zip)")
     parser.add_argument("--from-scratch", action="store_true", help="pre-train instead of loading a checkpoint")
-    parser.add_argument("--minutes", type=float, help="interaction time after the failure (default: QUICK_MINUTES)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--episodes", type=int, default=10, help="evaluation episodes per score")
+    parser.add_argument("--minutes", type=positive_float, help="interaction time after the failure (default: QUICK_MINUTES)")
+    parser.add_argument("--seed", type=non_negative_int, default=0)
+    parser.add_argument("--episodes", type=positive_int, default=10, help="evaluation episodes per score")
     parser.add_argument("--device", default="auto", help="torch device of the agent: auto, cpu, cuda")
     parser.add_argument("--plot", type=pathlib.Path, default=pathlib.Path("quickstart.png"))
     args = parser.parse_args(argv)
@@ -72,7 +73,7 @@ def main(argv: list[str] | None = None) -> None:
     task = args.task
     preset = args.preset or ("quick" if task == "PointReach" else "cpu")
     protocol = select_protocol(preset)
-    minutes = args.minutes or QUICK_MINUTES[preset]
+    minutes = QUICK_MINUTES[preset] if args.minutes is None else args.minutes
     start = time.perf_counter()
     checkpoint = args.checkpoint or CHECKPOINTS / f"{task}.zip"
     if args.from_scratch:

@@ -44,6 +44,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from cli import non_negative_int, positive_int
 from adapt import CHECKPOINTS, adapt, adaptation_env, evaluation_env, load_for_adaptation
 from pretrain import policy_for, pretrain
 from protocol import PROTOCOLS, Protocol, select_protocol
@@ -245,18 +246,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--preset", choices=sorted(PROTOCOLS), default="quick")
     parser.add_argument("--tasks", nargs="+", choices=sorted(DEGRADATIONS), help="default: the preset's")
     parser.add_argument("--agents", nargs="+", choices=AGENTS, default=list(AGENTS))
-    parser.add_argument("--seeds", nargs="+", type=int, help="default: the preset's (three)")
+    parser.add_argument("--seeds", nargs="+", type=non_negative_int, help="default: the preset's (three)")
     parser.add_argument("--checkpoints", type=pathlib.Path,
                         help="folder of <task>.zip pre-trained agents; missing ones are pre-trained and saved "
                              "there (default: the shipped folder for quick and cpu, ./checkpoints for paper)")
-    parser.add_argument("--episodes", type=int, default=10, help="deterministic episodes of each end-of-window score")
+    parser.add_argument("--episodes", type=positive_int, default=10, help="deterministic episodes of each end-of-window score")
     parser.add_argument("--device", default="auto", help="torch device of the agents: auto, cpu, cuda")
     parser.add_argument("--out", type=pathlib.Path, help="output folder (default: reproduce_<preset>)")
     parser.add_argument("--report", action="store_true",
                         help="run nothing: tables, CSVs and plots of the parts already finished in --out")
     args = parser.parse_args(argv)
-    if args.episodes < 1:
-        parser.error(f"--episodes {args.episodes} must be >= 1")
 
     protocol = select_protocol(args.preset)
     tasks = args.tasks or list(protocol.tasks)

@@ -33,7 +33,7 @@ from sb3_dreamer.evaluation import evaluate_progress
 from scripted_rover import ScriptedRover
 from scripted_screwdriver import ScriptedScrewdriver
 from scripted_spacecraft import ScriptedSpacecraft
-from tasks import task_option
+from cli import non_negative_int, positive_float, positive_int, task_option
 
 POLICIES = ("zero", "random", "scripted", "degraded")
 
@@ -176,12 +176,12 @@ def markdown(results: dict[str, dict[str, float]], worlds: int, traversal_second
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--worlds", type=int, default=16)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--traversal-seconds", type=float, default=60.0)
+    parser.add_argument("--worlds", type=positive_int, default=16)
+    parser.add_argument("--seed", type=non_negative_int, default=0)
+    parser.add_argument("--traversal-seconds", type=positive_float, default=60.0)
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
     parser.add_argument("--out", type=Path, default=None, help="write the table as Markdown here")
-    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--threads", type=positive_int, default=1)
     parser.add_argument("--returns", action="store_true",
                         help="print full-episode returns of zero, random and scripted action instead")
     parser.add_argument("--action-noise", type=float, nargs="*", default=[], metavar="STD",

@@ -7,8 +7,6 @@ with its failure mode.
 
 from __future__ import annotations
 
-import argparse
-import ast
 from collections.abc import Callable
 from typing import ClassVar
 
@@ -218,14 +216,3 @@ def in_task_units(demonstrator: Callable, env: VecEnv) -> Callable:
     if scaler is None:
         return demonstrator
     return lambda obs, episode_starts: demonstrator(scaler.unscale(obs), episode_starts)
-
-
-def task_option(text: str) -> tuple[str, object]:
-    """``KEY=VALUE`` with a Python-literal value, e.g. ``target_step=(0.02, 0.08)``."""
-    key, sep, value = text.partition("=")
-    if not sep or not key.isidentifier():
-        raise argparse.ArgumentTypeError(f"--option wants KEY=VALUE, got {text!r}")
-    try:
-        return key, ast.literal_eval(value)
-    except (ValueError, SyntaxError) as error:
-        raise argparse.ArgumentTypeError(f"--option {key}: {value!r} is not a Python literal") from error

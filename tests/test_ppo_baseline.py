@@ -11,7 +11,8 @@ import pytest
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "examples"))
 import ppo_baseline  # noqa: E402
-from tasks import make_env, task_option  # noqa: E402
+from cli import task_option  # noqa: E402
+from tasks import make_env  # noqa: E402
 
 
 def test_task_options_are_python_literals_and_reach_the_env():
