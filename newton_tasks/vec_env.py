@@ -136,6 +136,16 @@ def check_render_mode(render_mode: str | None) -> str | None:
     return render_mode
 
 
+def check_action_values(actions: np.ndarray) -> None:
+    """Raise ``ValueError`` unless every action is finite and inside the tasks' ``Box(-1, 1)``:
+    nothing is clipped, so a command outside the box is a bug of the caller, not a stronger command."""
+    if not np.isfinite(actions).all():
+        raise ValueError("actions contain NaN or inf")
+    if (np.abs(actions) > 1.0).any():
+        raise ValueError(f"action out of the action space [-1, 1]: values from {actions.min():.6g} to "
+                         f"{actions.max():.6g} (clip them, or scale them into the box)")
+
+
 class NewtonVecEnv(VecEnv):
     """A :class:`~newton_tasks.task.Task` simulated in ``task.num_worlds`` worlds, as an SB3 ``VecEnv``.
 
@@ -336,15 +346,17 @@ class NewtonVecEnv(VecEnv):
         ``info["progress"]`` is the (W,) task progress and ``info["episode"]`` holds (W,) tensors
         ``r``, ``l``, ``progress`` valid in the rows that ended; ``info["diverged"]`` (W,) marks the
         worlds whose physics diverged this step (ended as truncated). All returned tensors are copies.
-        The NaN/inf check of ``actions`` is one reduction (on GPU, the step's only host sync).
+        The check that ``actions`` are finite and inside the [-1, 1] box is one reduction (on GPU,
+        the step's only host sync).
         """
         self._check_open("step_torch")
         if not isinstance(actions, torch.Tensor):
             raise TypeError(f"step_torch expects a torch.Tensor, got {type(actions).__name__}")
         self._check_action_shape(tuple(actions.shape))
         self._actions_t.copy_(actions)
-        if not bool(self._actions_t.mul(0.0).sum() == 0.0):  # one reduction: x * 0 is NaN exactly for NaN or inf
-            raise ValueError("actions contain NaN or inf")
+        # One reduction: the excess over the box is NaN for NaN, inf for inf, > 0 outside [-1, 1].
+        if not bool((self._actions_t.abs() - 1.0).clamp(min=0.0).sum() == 0.0):
+            check_action_values(self._actions_t.cpu().numpy())
         self._run_step()
         info = {
             "terminal_observation": {k: v.clone() for k, v in self._terminal_obs_t.items()},
@@ -367,8 +379,7 @@ class NewtonVecEnv(VecEnv):
         self._check_open("step")
         actions = np.asarray(actions, dtype=np.float32)
         self._check_action_shape(actions.shape)
-        if not np.isfinite(actions).all():
-            raise ValueError("actions contain NaN or inf")
+        check_action_values(actions)
         self._pending_actions = actions
 
     def step_wait(self) -> VecEnvStepReturn:

@@ -30,8 +30,11 @@ from sb3_dreamer.update import DreamerUpdate, LossScales
 from sb3_dreamer.validation import (
     check_adaptation_arguments,
     check_capacity,
+    check_device,
+    check_int,
     check_learn_arguments,
     check_model_arguments,
+    check_policy,
     check_real,
     make_config,
 )
@@ -108,6 +111,10 @@ class DreamerV3(BaseAlgorithm):
         device: torch.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
+        check_policy(policy, self.policy_aliases)
+        if seed is not None:
+            check_int("seed", seed, 0, 2**32 - 1)
+        check_device(device)
         super().__init__(
             policy,
             env,
@@ -579,6 +586,9 @@ class DreamerV3(BaseAlgorithm):
         if unknown:
             raise TypeError(f"load() got unknown overrides {unknown}; it accepts {list(cls.LOAD_OVERRIDES)}")
         files.check_model_file(path)
+        check_device(device)
+        if kwargs.get("seed") is not None:
+            check_int("seed", kwargs["seed"], 0, 2**32 - 1)
         model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
         # The loaded optimiser state carries the saved settings; the model's (maybe overridden) ones apply.
         cfg = model.dreamer_config

@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import math
 import numbers
+import warnings
 from collections.abc import Mapping
 from dataclasses import fields
 from typing import Any
 
+import torch
 from gymnasium import spaces
 
 from sb3_dreamer.presets import SIZES, DreamerConfig
@@ -152,9 +154,36 @@ def check_model_arguments(model: Any) -> None:
     check_int("stats_window_size", model._stats_window_size, 1)
     for name in ("cuda_graph", "amp", "compile"):
         check_optional_bool(name, getattr(model, name))
+    for name in ("num_timesteps", "_n_updates", "_episode_num"):  # counters a load's custom_objects may set
+        setattr(model, name, check_int(name, getattr(model, name), 0))
+    model._update_credit = check_real("_update_credit", model._update_credit, 0.0)
     check_config(model.dreamer_config, model.batch_length)
     check_observation_space(model.observation_space)
     check_action_space(model.action_space)
+
+
+def check_policy(policy: Any, policy_aliases: Mapping[str, type]) -> None:
+    """A policy alias (``"MlpPolicy"``, ...) or a policy class."""
+    if isinstance(policy, str):
+        check_choice("policy", policy, sorted(policy_aliases), "policy")
+    elif not isinstance(policy, type):
+        raise TypeError(f"policy must be one of {sorted(policy_aliases)} or a DreamerPolicy class, got {policy!r}")
+
+
+def check_device(device: Any) -> None:
+    """``"auto"``, a device name or a ``torch.device``; a CUDA device asked for on a machine without
+    one gets a warning, where SB3 falls back to the CPU without a word."""
+    if not isinstance(device, (str, torch.device)):
+        raise TypeError(f"device must be 'auto', a device name or a torch.device, got {device!r}")
+    if device == "auto":
+        return
+    try:
+        kind = torch.device(device).type
+    except RuntimeError as error:
+        raise ValueError(f"device={device!r} is not a torch device: {error}") from None
+    if kind == "cuda" and not torch.cuda.is_available():
+        warnings.warn(f"device={str(device)!r} was asked for, but no CUDA device is available: running on the CPU",
+                      stacklevel=3)
 
 
 def check_capacity(buffer_size: int, n_envs: int, batch_length: int) -> None:

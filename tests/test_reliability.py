@@ -274,6 +274,10 @@ BAD_CONSTRUCTOR = [
     ({"config": {"retnorm_low": 95.0, "retnorm_high": 5.0}}, "retnorm_low"),
     ({"config": "fast"}, "config='fast' must be a dict"),
     ({"amp": "yes"}, "amp='yes' must be True, False or None"),
+    ({"seed": "a"}, "seed='a' must be an integer"),
+    ({"seed": -1}, "seed=-1"),
+    ({"device": 3}, "device must be 'auto', a device name or a torch.device, got 3"),
+    ({"device": "gpu:x"}, "device='gpu:x' is not a torch device"),
 ]
 
 
@@ -291,6 +295,32 @@ def test_empty_observation_spaces_are_refused(space, match):
     with pytest.raises(ValueError, match=match):
         DreamerV3("MultiInputPolicy" if isinstance(space, spaces.Dict) else "MlpPolicy", _Spaces(space),
                   **TEST_KWARGS)
+
+
+def test_a_policy_that_is_neither_an_alias_nor_a_class_is_named():
+    with pytest.raises(TypeError, match=r"policy must be one of \['MlpPolicy', 'MultiInputPolicy'\] or a "
+                                        r"DreamerPolicy class, got 42"):
+        DreamerV3(42, PointReach(), **TEST_KWARGS)
+    with pytest.raises(ValueError, match="unknown policy policy='CnnPolicy'"):
+        DreamerV3("CnnPolicy", PointReach(), **TEST_KWARGS)
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="the warning is for machines without a CUDA device")
+def test_asking_for_cuda_without_one_warns_instead_of_falling_back_silently(saved_path):
+    with pytest.warns(UserWarning, match="device='cuda' was asked for, but no CUDA device is available"):
+        model = DreamerV3("MlpPolicy", PointReach(), device="cuda", **TEST_KWARGS)
+    assert model.device.type == "cpu"
+    with pytest.warns(UserWarning, match="no CUDA device is available"):
+        DreamerV3.load(saved_path, env=PointReach(), device="cuda:0")
+
+
+@pytest.mark.parametrize("counters, match", [
+    ({"num_timesteps": -100}, "num_timesteps=-100"), ({"_n_updates": "x"}, "_n_updates='x' must be an integer"),
+    ({"_episode_num": 1.5}, "_episode_num=1.5"), ({"_update_credit": -1.0}, "_update_credit=-1.0"),
+])
+def test_loaded_counters_are_validated(saved_path, counters, match):
+    with pytest.raises((TypeError, ValueError), match=match):
+        DreamerV3.load(saved_path, env=PointReach(), custom_objects=counters)
 
 
 def test_load_overrides_and_custom_objects_are_validated(saved_path):

@@ -184,6 +184,24 @@ def test_bad_actions_raise_clear_errors(orbital_random):
         env.step_torch(torch.from_numpy(nan))
     with pytest.raises(TypeError, match="torch.Tensor"):
         env.step_torch(nan)
+    inf = np.zeros((16, 12), dtype=np.float32)
+    inf[0, 0] = -np.inf
+    with pytest.raises(ValueError, match="NaN or inf"):
+        env.step_torch(torch.from_numpy(inf))
+
+
+def test_actions_outside_the_box_are_refused_not_clipped(orbital_random):
+    """Nothing clips a command: 1e6 used to reach the observation (the previous action) as is."""
+    env = orbital_random
+    env.reset()
+    big = np.zeros((16, 12), dtype=np.float32)
+    big[2, 5] = 1e6
+    with pytest.raises(ValueError, match=r"action out of the action space \[-1, 1\]: values from 0 to 1e\+06"):
+        env.step(big)
+    with pytest.raises(ValueError, match=r"action out of the action space \[-1, 1\]"):
+        env.step_torch(torch.full((16, 12), -1.0001))
+    obs, *_ = env.step(np.ones((16, 12), dtype=np.float32))  # the box's edges are inside it
+    assert np.isfinite(obs["state"]).all()
 
 
 def test_bad_names_raise_clear_errors(orbital_random):
