@@ -136,6 +136,11 @@ def check_render_mode(render_mode: str | None) -> str | None:
     return render_mode
 
 
+MAX_WORLDS = 2**20
+"""The most worlds one env builds (about a million): far above what a GPU steps usefully (thousands
+to tens of thousands), and a bound that stops a typo such as 10**7 before it fills the memory."""
+
+
 def check_action_values(actions: np.ndarray) -> None:
     """Raise ``ValueError`` unless every action is finite and inside the tasks' ``Box(-1, 1)``:
     nothing is clipped, so a command outside the box is a bug of the caller, not a stronger command."""
@@ -557,7 +562,7 @@ def make_vec_env(task_id: str, num_envs: int = 1, device: str | torch.device | N
 
     Args:
         task_id: a registered id, e.g. ``"OrbitalNavigation-v0"``.
-        num_envs: number of parallel worlds.
+        num_envs: number of parallel worlds, at most :data:`MAX_WORLDS`.
         device: ``"cpu"``, ``"cuda"``, ``"cuda:1"`` or a ``torch.device``; ``None`` picks CUDA when available.
         degradation: a failure mode of the task applied to every world, or ``None``.
         randomize: ``True`` (the task's default domain randomisation), ``False`` (nominal physics),
@@ -574,7 +579,7 @@ def make_vec_env(task_id: str, num_envs: int = 1, device: str | torch.device | N
     if not isinstance(task_id, str):
         raise TypeError(f"task_id must be one of {sorted(TASKS)}, got {task_id!r}")
     task_cls = get_task_class(task_id)
-    num_envs = check_int("num_envs", num_envs, low=1)
+    num_envs = check_int("num_envs", num_envs, low=1, high=MAX_WORLDS)
     sim_device = resolve_device(device)
     degradation = resolve_degradation(task_cls.degradations, degradation, task_id)
     randomization = resolve_randomization(randomize, task_cls.default_randomization)

@@ -120,6 +120,11 @@ class DreamerPolicy(BasePolicy):
 
     def obs_as_tensors(self, observation: np.ndarray | dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
         """Numpy observations -> flat float32 tensors per key; NaN/inf or wrong shape is an error."""
+        if isinstance(observation, dict) != isinstance(self.observation_space, spaces.Dict):
+            given = f"a dict with keys {sorted(observation)}" if isinstance(observation, dict) else "an array"
+            wanted = "a dict" if isinstance(self.observation_space, spaces.Dict) else "an array"
+            raise TypeError(f"this model observes {self.observation_space}, so an observation is {wanted}; "
+                            f"got {given}")
         obs = observation if isinstance(observation, dict) else {BOX_KEY: observation}
         missing = sorted(set(self.obs_dims) - set(obs))
         if missing:
@@ -217,12 +222,23 @@ class DreamerPolicy(BasePolicy):
         fresh = state is None
         if fresh:
             state = self.initial_state(n)
-        h, z, prev = (torch.as_tensor(np.asarray(x, np.float32), device=self.device) for x in state)
-        if h.shape != (n, self.model_size.deter) or prev.shape != (n, self.action_dim):
-            raise ValueError(f"recurrent state shapes {h.shape}, {z.shape}, {prev.shape} do not match {n} envs")
+        if not isinstance(state, (tuple, list)) or len(state) != 3:
+            raise TypeError("state must be the (h, z, prev_action) that predict returned, or None")
+        h, z, prev = (np.asarray(x, np.float32) for x in state)
+        size = self.model_size
+        expected = ((n, size.deter), (n, size.stoch * size.classes), (n, self.action_dim))
+        if (h.shape, z.shape, prev.shape) != expected:
+            raise ValueError(f"recurrent state (h, z, prev_action) has shapes {h.shape}, {z.shape}, {prev.shape}; "
+                             f"this model with {n} observation(s) needs {expected[0]}, {expected[1]}, {expected[2]}")
+        if not (np.isfinite(h).all() and np.isfinite(z).all() and np.isfinite(prev).all()):
+            raise ValueError("the recurrent state passed to predict contains NaN or inf")
         if episode_start is None:
             episode_start = np.full(n, fresh)
-        is_first = torch.as_tensor(np.asarray(episode_start, bool).reshape(n) | fresh, device=self.device)
+        episode_start = np.asarray(episode_start, bool)
+        if episode_start.size != n:
+            raise ValueError(f"episode_start has {episode_start.size} entries for {n} observation(s)")
+        is_first = torch.as_tensor(episode_start.reshape(n) | fresh, device=self.device)
+        h, z, prev = (torch.as_tensor(x, device=self.device) for x in (h, z, prev))
         latent = Latent(h, z.reshape(n, self.model_size.stoch, self.model_size.classes))
         action, latent = self.act(obs, latent, prev, is_first, deterministic)
         env_action = self.to_env_action(action)

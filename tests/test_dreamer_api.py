@@ -224,6 +224,24 @@ def test_bad_input_raises_clear_errors(trained_model):
         trained_model.policy.from_env_action(np.array([[np.nan]]))
 
 
+def test_bad_recurrent_states_and_observations_are_named(trained_model):
+    obs = PointReach().reset(seed=0)[0][None]
+    _, (h, z, prev) = trained_model.predict(obs)
+    with pytest.raises(ValueError, match="recurrent state passed to predict contains NaN or inf"):
+        trained_model.predict(obs, state=(h * np.nan, z, prev))
+    with pytest.raises(ValueError, match=r"recurrent state \(h, z, prev_action\) has shapes .*\(1, 5\)"):
+        trained_model.predict(obs, state=(h, z[:, :5], prev))
+    with pytest.raises(TypeError, match=r"state must be the \(h, z, prev_action\)"):
+        trained_model.predict(obs, state=h)
+    with pytest.raises(ValueError, match=r"episode_start has 3 entries for 1 observation"):
+        trained_model.predict(obs, state=(h, z, prev), episode_start=np.ones(3, bool))
+    with pytest.raises(TypeError, match="got a dict with keys \\['observation'\\]"):
+        trained_model.predict({"observation": obs})
+    dict_model = DreamerV3("MultiInputPolicy", PointReach(dict_obs=True), **TEST_KWARGS)
+    with pytest.raises(TypeError, match="so an observation is a dict; got an array"):
+        dict_model.predict(obs)
+
+
 class _SpaceEnv(PointReach):
     def __init__(self, observation_space=None, action_space=None):
         super().__init__()

@@ -18,9 +18,10 @@ ORBITAL = "OrbitalNavigation-v0"
 
 
 @pytest.mark.parametrize(("kwargs", "message"), [
-    ({"num_envs": 2.5}, r"num_envs must be an integer >= 1, got 2\.5"),
-    ({"num_envs": 0}, r"num_envs must be an integer >= 1, got 0"),
+    ({"num_envs": 2.5}, r"num_envs must be an integer >= 1 and <= 1048576, got 2\.5"),
+    ({"num_envs": 0}, r"num_envs must be an integer >= 1 and <= 1048576, got 0"),
     ({"num_envs": True}, r"num_envs must be an integer"),
+    ({"num_envs": 10**7}, r"num_envs must be an integer >= 1 and <= 1048576, got 10000000"),
     ({"episode_steps": 0}, r"episode_steps must be an integer >= 1, got 0"),
     ({"physics_dt": 0}, r"physics_dt must be a finite number > 0\.0, got 0"),
     ({"physics_dt": math.nan}, r"physics_dt must be a finite number > 0\.0, got nan"),

@@ -41,7 +41,7 @@ def test_spaces_and_control_rate(orbital_random):
     assert env.control_dt == pytest.approx(0.1)
     assert env.device == torch.device("cpu")
     assert make_vec_env(ORBITAL, num_envs=1, device=torch.device("cpu")).device == torch.device("cpu")
-    with pytest.raises(ValueError, match="num_envs must be an integer >= 1, got 0"):
+    with pytest.raises(ValueError, match="num_envs must be an integer >= 1 and <= 1048576, got 0"):
         make_vec_env(ORBITAL, num_envs=0, device="cpu")
 
 
