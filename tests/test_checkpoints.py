@@ -61,6 +61,11 @@ def _unfinished(run: pathlib.Path) -> set[pathlib.Path]:
     return traces | {f for f in run.glob("step_*") if not (f / MANIFEST).exists()}
 
 
+def _partial_replays(run: pathlib.Path) -> set[pathlib.Path]:
+    """Replay files being written (or left half-written by a kill)."""
+    return {p for p in run.glob(f"step_*/.{REPLAY}*") if is_partial(p)}
+
+
 def _check_every_file(run: pathlib.Path) -> int:
     """Every named file in the run folder is whole and belongs to its step; the newest complete
     checkpoint loads with consistent counters. Returns its step (0 when there is none)."""
@@ -83,7 +88,7 @@ def _check_every_file(run: pathlib.Path) -> int:
     return model.num_timesteps
 
 
-KILLS = 12
+KILLS = 15
 
 
 @pytest.mark.skipif(not hasattr(os, "fork"), reason="the worker forks its training processes")
@@ -92,7 +97,7 @@ def test_sigkilled_training_resumes_from_the_newest_complete_checkpoint(tmp_path
     worker = subprocess.Popen([sys.executable, "-m", "tests.kill_worker", str(run), "10"], cwd=ROOT, env=ENV,
                               stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     lines, rng = Lines(worker), random.Random(0)
-    newest, during_save, progressed = 0, 0, 0
+    newest, during_save, during_replay, progressed = 0, 0, 0, 0
 
     def start(total: int) -> int:
         worker.stdin.write(f"go {total}\n".encode())
@@ -103,17 +108,20 @@ def test_sigkilled_training_resumes_from_the_newest_complete_checkpoint(tmp_path
 
     try:
         for kill in range(KILLS):
-            before = _unfinished(run)
+            before, replays_before = _unfinished(run), _partial_replays(run)
             pid = start(10**9)
-            if kill % 2:  # kill as soon as a new save is under way
+            if kill % 3:  # kill as soon as a new save (1) or a new replay write (2) is under way
+                traces = _unfinished if kill % 3 == 1 else _partial_replays
+                old = before if kill % 3 == 1 else replays_before
                 deadline = time.monotonic() + 30.0
-                while not _unfinished(run) - before and time.monotonic() < deadline:
+                while not traces(run) - old and time.monotonic() < deadline:
                     time.sleep(0.001)
             else:
                 time.sleep(rng.uniform(0.3, 1.5))
             os.kill(pid, signal.SIGKILL)
             assert int(lines.expect("exit")) == -signal.SIGKILL
             during_save += bool(_unfinished(run) - before)
+            during_replay += bool(_partial_replays(run) - replays_before)
             step = _check_every_file(run)
             progressed += step > newest
             newest = step
@@ -123,8 +131,10 @@ def test_sigkilled_training_resumes_from_the_newest_complete_checkpoint(tmp_path
     finally:
         worker.kill()
         worker.communicate()
-    print(f"{KILLS} kills, {during_save} during a save, {progressed} after a new checkpoint; finished at {newest + 40}")
+    print(f"{KILLS} kills, {during_save} during a save ({during_replay} inside a replay write), {progressed} after "
+          f"a new checkpoint; finished at {newest + 40}")
     assert during_save >= KILLS // 4, f"only {during_save} of {KILLS} kills interrupted a save"
+    assert during_replay >= 5, f"only {during_replay} of {KILLS} kills landed inside a replay write"
     assert progressed >= 2, f"training advanced past a checkpoint in only {progressed} of {KILLS} runs"
     assert RunFolder(run).latest().num_timesteps == newest + 40
 
@@ -167,3 +177,61 @@ def test_pretrain_killed_and_resumed_continues_from_its_last_checkpoint(tmp_path
     assert list(curve["env_steps"]) == [0, 100, 200, 300]  # rows past the checkpoint were dropped and re-made
     assert np.all(np.diff(curve["wall_s"]) > 0) and np.all(np.isfinite(curve["eval_progress"]))
     assert (tmp_path / "model_curve.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("damaged", [MODEL, REPLAY])
+def test_a_damaged_newest_checkpoint_is_skipped_by_name_for_the_older_intact_one(tmp_path, damaged):
+    """A same-size corruption (the size check alone passes it) of the newest model or replay: resume
+    takes the older checkpoint, with a warning naming the skipped one and its file."""
+    folder = RunFolder(tmp_path / "run")
+    model = DreamerV3("MlpPolicy", PointReach(), seed=0, **TEST_KWARGS)
+    model.learn(90, callback=CheckpointEvery(folder, 40, replay=True))
+    newest = folder.latest()
+    assert newest.num_timesteps == 90
+    path = newest.folder / damaged
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+    with pytest.warns(UserWarning, match=rf"skipping checkpoint .*step_000000000090: checkpoint file .*{damaged}"):
+        latest = folder.latest()
+    assert latest.num_timesteps == 80
+    assert latest.load(PointReach()).num_timesteps == 80
+
+
+def _lock_held_by(folder: RunFolder, pid: int, host: str) -> None:
+    folder.folder.mkdir(parents=True, exist_ok=True)
+    (folder.folder / "LOCK").write_text(json.dumps({"pid": pid, "host": host, "started": "2026-12-21 10:00:00 UTC"}))
+
+
+def test_a_second_writer_is_refused_by_name_and_a_stale_lock_is_taken_over(tmp_path):
+    import socket
+
+    from sb3_dreamer.checkpoint import RunFolderLocked
+
+    folder = RunFolder(tmp_path / "run")
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        _lock_held_by(folder, other.pid, socket.gethostname())
+        model = DreamerV3("MlpPolicy", PointReach(), seed=0, **TEST_KWARGS)
+        with pytest.raises(RunFolderLocked, match=rf"being written by process {other.pid} on host .*started "
+                                                  r"2026-12-21 10:00:00 UTC"):
+            model.learn(50, callback=CheckpointEvery(folder, 40))
+        assert folder.checkpoints() == []  # refused before writing anything
+    finally:
+        other.kill()
+        other.wait()
+    with pytest.warns(UserWarning, match=rf"removing the stale lock .*process {other.pid} .* is gone"):
+        model.learn(50, callback=CheckpointEvery(folder, 40))
+    assert [c.num_timesteps for c in folder.checkpoints()] == [40, 50]
+    assert not (folder.folder / "LOCK").exists()  # released when training ended
+    _lock_held_by(folder, 1, "another-host")  # another host's process cannot be checked: never stale
+    with pytest.raises(RunFolderLocked, match="process 1 on host another-host"):
+        folder.acquire()
+
+
+def test_the_lock_is_reentrant_within_its_process(tmp_path):
+    folder = RunFolder(tmp_path / "run")
+    folder.acquire()
+    folder.acquire()
+    folder.release()
+    assert not (folder.folder / "LOCK").exists()
