@@ -248,9 +248,13 @@ class DreamerV3(BaseAlgorithm):
         replay.add(record)
 
         new_obs, rewards, dones, infos = env.step(policy.to_env_action(action))
-        rewards = np.asarray(rewards, np.float32)
-        if store_reward and not np.isfinite(rewards).all():
-            raise ValueError(f"the env returned a non-finite reward: {rewards}")
+        if store_reward:
+            raw = np.asarray(rewards)
+            if not (np.issubdtype(raw.dtype, np.number) or raw.dtype == bool):  # numpy would make None NaN
+                raise TypeError(f"the env returned rewards that are not numbers: {rewards!r}")
+            rewards = raw.astype(np.float32)
+            if not np.isfinite(rewards).all():
+                raise ValueError(f"the env returned a non-finite reward: {rewards}")
         ended = np.flatnonzero(dones)
         if len(ended):
             self._store_terminals(replay, ended, rewards, infos, store_reward, action)

@@ -11,6 +11,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback,
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper
 
 from sb3_dreamer import DreamerV3
 from tests.conftest import TEST_KWARGS
@@ -222,6 +223,19 @@ def test_bad_input_raises_clear_errors(trained_model):
         DreamerV3("MlpPolicy", _NanReward(), **TEST_KWARGS).learn(5)
     with pytest.raises(ValueError, match="NaN or inf"):
         trained_model.policy.from_env_action(np.array([[np.nan]]))
+    with pytest.raises(TypeError, match=r"the env returned rewards that are not numbers: \[None, None\]"):
+        DreamerV3("MlpPolicy", _NoneRewards(DummyVecEnv([PointReach] * 2)), **TEST_KWARGS).learn(5)
+
+
+class _NoneRewards(VecEnvWrapper):
+    """A VecEnv whose rewards are None."""
+
+    def reset(self):
+        return self.venv.reset()
+
+    def step_wait(self):
+        obs, _, dones, infos = self.venv.step_wait()
+        return obs, [None] * self.num_envs, dones, infos
 
 
 def test_bad_recurrent_states_and_observations_are_named(trained_model):
