@@ -8,46 +8,31 @@ import ast
 import math
 
 
-def positive_int(text: str) -> int:
-    """An integer >= 1 (steps, worlds, episodes)."""
-    value = _number(text, int)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
-    return value
+def _at_least(kind: type, low: float, strict: bool, what: str):
+    """An argparse type for numbers of ``kind`` above ``low`` (or at it, unless ``strict``)."""
+
+    def parse(text: str) -> int | float:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}") from None
+        if not math.isfinite(value) or value < low or (strict and value == low):
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text}")
+        return value
+
+    parse.__name__ = f"{'positive' if strict else 'non_negative'}_{kind.__name__}"
+    parse.__doc__ = f"Parse {what}."
+    return parse
 
 
-def non_negative_int(text: str) -> int:
-    """An integer >= 0 (seeds, intervals where 0 means off)."""
-    value = _number(text, int)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text}")
-    return value
-
-
-def positive_float(text: str) -> float:
-    """A finite number > 0 (minutes, seconds)."""
-    value = _number(text, float)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
-    return value
-
-
-def non_negative_float(text: str) -> float:
-    """A finite number >= 0 (weights, noise)."""
-    value = _number(text, float)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
-    return value
-
-
-def _number(text: str, kind: type) -> int | float:
-    try:
-        value = kind(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be {'an integer' if kind is int else 'a number'}, got {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be finite, got {text}")
-    return value
+positive_int = _at_least(int, 0, True, "a positive integer")
+"""Steps, worlds, episodes."""
+non_negative_int = _at_least(int, 0, False, "an integer >= 0")
+"""Seeds, and intervals where 0 means off."""
+positive_float = _at_least(float, 0.0, True, "a finite number > 0")
+"""Minutes, seconds."""
+non_negative_float = _at_least(float, 0.0, False, "a finite number >= 0")
+"""Weights, noise."""
 
 
 def task_option(text: str) -> tuple[str, object]:
