@@ -22,6 +22,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch
+from cli import non_negative_int, positive_int
 from gymnasium import spaces
 
 from sb3_dreamer import DreamerV3
@@ -147,18 +148,18 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--size", default="size1m")
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
-    parser.add_argument("--batch-size", type=int, default=16)
-    parser.add_argument("--batch-length", type=int, default=64)
-    parser.add_argument("--imag-last", type=int, default=0, help="imagine from the last K states (0: all)")
-    parser.add_argument("--obs-dim", type=int, default=24)
-    parser.add_argument("--action-dim", type=int, default=6)
-    parser.add_argument("--updates", type=int, default=50)
-    parser.add_argument("--warmup", type=int, default=5, help="updates before timing (graph capture included)")
+    parser.add_argument("--batch-size", type=positive_int, default=16)
+    parser.add_argument("--batch-length", type=positive_int, default=64)
+    parser.add_argument("--imag-last", type=non_negative_int, default=0, help="imagine from the last K states (0: all)")
+    parser.add_argument("--obs-dim", type=positive_int, default=24)
+    parser.add_argument("--action-dim", type=positive_int, default=6)
+    parser.add_argument("--updates", type=positive_int, default=50)
+    parser.add_argument("--warmup", type=non_negative_int, default=5, help="updates before timing (graph capture included)")
     parser.add_argument("--no-cuda-graph", action="store_true")
     parser.add_argument("--no-amp", action="store_true")
     parser.add_argument("--compile", action=argparse.BooleanOptionalAction, default=None,
                         help="torch.compile the update's loops (default: on CUDA only)")
-    parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads on CPU")
+    parser.add_argument("--threads", type=positive_int, default=None, help="torch intra-op threads on CPU")
     return parser.parse_args(argv)
 
 

@@ -23,6 +23,7 @@ import os
 import time
 
 import torch
+from cli import positive_int
 from pretrain import policy_for
 from protocol import PROTOCOLS, select_protocol
 from stable_baselines3.common.callbacks import BaseCallback
@@ -84,15 +85,13 @@ def main(argv: list[str] | None = None) -> list[dict]:
     parser.add_argument("--task", nargs="+", choices=sorted(DEGRADATIONS), default=list(NEWTON_TASKS))
     parser.add_argument("--preset", nargs="+", choices=sorted(PROTOCOLS), default=["paper", "cpu"])
     parser.add_argument("--method", choices=("reward_free_adapt", "adapt"), default="reward_free_adapt")
-    parser.add_argument("--updates", type=int, default=100, help="timed updates per run (about)")
+    parser.add_argument("--updates", type=positive_int, default=100, help="timed updates per run (about)")
     parser.add_argument("--device", default="auto", help="torch device of the agent: auto, cpu, cuda")
     parser.add_argument("--compile", action=argparse.BooleanOptionalAction, default=None,
                         help="torch.compile the update's loops (default: the protocol's setting)")
-    parser.add_argument("--threads", type=int, default=None,
+    parser.add_argument("--threads", type=positive_int, default=None,
                         help="torch intra-op threads (default: 1 for the cpu and quick protocols, else torch's)")
     args = parser.parse_args(argv)
-    if args.updates < 1:
-        parser.error(f"--updates must be positive, got {args.updates}")
     rows = []
     print(f"{'task':<22}{'Hz':>4} {'preset':<7}{'batch':>6} {'ratio':>6} {'compile':>8}{'updates':>8}"
           f"{'updates/s':>10}{'env steps/s':>12}{'real time x':>12}{'updates/s for 1x':>17}", flush=True)

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import torch
 import torch.distributed as dist
+from cli import non_negative_int, positive_float, positive_int
 from gymnasium import spaces
 
 from newton_tasks import make_vec_env
@@ -122,18 +123,18 @@ def launch(args: argparse.Namespace, argv: list[str]) -> None:
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--gpus", type=int, nargs="+", default=[1, 2, 4], help="GPU (rank) counts to compare")
+    parser.add_argument("--gpus", type=positive_int, nargs="+", default=[1, 2, 4], help="GPU (rank) counts to compare")
     parser.add_argument("--device", choices=["cuda", "cpu"], default="cuda", help="cpu: gloo ranks, a smoke test")
     parser.add_argument("--task", default="OrbitalNavigation-v0")
-    parser.add_argument("--worlds", type=int, default=512, help="worlds per GPU")
+    parser.add_argument("--worlds", type=positive_int, default=512, help="worlds per GPU")
     parser.add_argument("--size", default="size1m")
-    parser.add_argument("--batch-per-gpu", type=int, default=16)
-    parser.add_argument("--batch-length", type=int, default=64)
-    parser.add_argument("--train-ratio", type=float, default=32.0)
-    parser.add_argument("--updates", type=int, default=100, help="timed model.train updates")
-    parser.add_argument("--env-steps", type=int, default=100, help="timed learn iterations (steps of every world)")
+    parser.add_argument("--batch-per-gpu", type=positive_int, default=16)
+    parser.add_argument("--batch-length", type=positive_int, default=64)
+    parser.add_argument("--train-ratio", type=positive_float, default=32.0)
+    parser.add_argument("--updates", type=positive_int, default=100, help="timed model.train updates")
+    parser.add_argument("--env-steps", type=positive_int, default=100, help="timed learn iterations (steps of every world)")
     parser.add_argument("--no-cuda-graph", action="store_true")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--json", help="also write the rows to this JSON file")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--result", help=argparse.SUPPRESS)

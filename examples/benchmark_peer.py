@@ -37,6 +37,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
+from cli import non_negative_int, positive_int
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from benchmark import _fill_replay, _ShapeEnv, _sync  # noqa: E402
@@ -193,26 +194,24 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--peer", required=True, help="a NM512/r2dreamer source tree (never committed here)")
     parser.add_argument("--size", default="size1m", choices=[s for s in SIZES if s != "debug"])
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
-    parser.add_argument("--batch-size", type=int, default=16)
-    parser.add_argument("--batch-length", type=int, default=64)
-    parser.add_argument("--imag-last", type=int, default=0, help="ours imagines from the last K states (0: all)")
-    parser.add_argument("--obs-dim", type=int, default=39)
-    parser.add_argument("--action-dim", type=int, default=12)
+    parser.add_argument("--batch-size", type=positive_int, default=16)
+    parser.add_argument("--batch-length", type=positive_int, default=64)
+    parser.add_argument("--imag-last", type=non_negative_int, default=0, help="ours imagines from the last K states (0: all)")
+    parser.add_argument("--obs-dim", type=positive_int, default=39)
+    parser.add_argument("--action-dim", type=positive_int, default=12)
     parser.add_argument("--compile", action=argparse.BooleanOptionalAction, default=False,
                         help="torch.compile both updates (the peer's whole gradient step: minutes on a CPU)")
     parser.add_argument("--no-cuda-graph", action="store_true", help="ours without its CUDA graph")
-    parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (CPU)")
-    parser.add_argument("--warmup", type=int, default=None, help="updates of each before timing (cpu 2, cuda 10)")
-    parser.add_argument("--rounds", type=int, default=5)
-    parser.add_argument("--updates", type=int, default=None, help="timed updates per round and agent (cpu 3, cuda 20)")
+    parser.add_argument("--threads", type=positive_int, default=None, help="torch intra-op threads (CPU)")
+    parser.add_argument("--warmup", type=non_negative_int, default=None, help="updates of each before timing (cpu 2, cuda 10)")
+    parser.add_argument("--rounds", type=positive_int, default=5)
+    parser.add_argument("--updates", type=positive_int, default=None, help="timed updates per round and agent (cpu 3, cuda 20)")
     parser.add_argument("--json", default=None, help="append the result as one JSON line to this file")
     args = parser.parse_args(argv)
     try:
         args.peer = check_peer_source(args.peer)
     except ValueError as error:
         parser.error(str(error))
-    if min(args.batch_size, args.batch_length, args.rounds, args.obs_dim, args.action_dim) < 1 or args.imag_last < 0:
-        parser.error("batch sizes, rounds and dims must be positive and --imag-last non-negative")
     return args
 
 

@@ -21,6 +21,7 @@ import pathlib
 import numpy as np
 import torch
 from adapt import CHECKPOINTS
+from cli import non_negative_int, positive_int
 from tasks import DEGRADATIONS, make_env
 
 from sb3_dreamer import DreamerV3
@@ -60,9 +61,9 @@ def main(argv: list[str] | None = None) -> dict[tuple[bool, bool], dict[str, flo
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", choices=sorted(DEGRADATIONS), default="PlanetaryTraversal-v0")
     parser.add_argument("--checkpoint", type=pathlib.Path, help="default: examples/checkpoints/<task>.zip")
-    parser.add_argument("--worlds", type=int, default=4)
-    parser.add_argument("--steps", type=int, default=400, help="env steps per run (within one episode)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--worlds", type=positive_int, default=4)
+    parser.add_argument("--steps", type=positive_int, default=400, help="env steps per run (within one episode)")
+    parser.add_argument("--seed", type=non_negative_int, default=0)
     args = parser.parse_args(argv)
     checkpoint = args.checkpoint or CHECKPOINTS / f"{args.task}.zip"
     results = {}

@@ -20,8 +20,9 @@ import pathlib
 
 import numpy as np
 import torch
-from task_baselines import demonstrator
+from cli import positive_int
 from stable_baselines3.common.vec_env import VecEnv
+from task_baselines import demonstrator
 from tasks import TASK_OPTIONS, in_task_units, make_env, observation_scaler
 
 from sb3_dreamer import DreamerV3
@@ -76,7 +77,7 @@ def closed_loop(model: DreamerV3, worlds: int, times: tuple[int, ...]) -> tuple[
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("checkpoint", type=pathlib.Path, help="a Screwdriving-v0 agent trained in the examples' envs")
-    parser.add_argument("--worlds", type=int, default=4)
+    parser.add_argument("--worlds", type=positive_int, default=4)
     args = parser.parse_args(argv)
     model = DreamerV3.load(args.checkpoint, device="cpu")
     gap, size, scripted = teacher_forced_gap(model, args.worlds)

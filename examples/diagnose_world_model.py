@@ -22,6 +22,7 @@ import pathlib
 import time
 
 import matplotlib
+from cli import non_negative_int, positive_float, positive_int
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
@@ -83,14 +84,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--task", choices=sorted(DEGRADATIONS), help="default: the preset's first task with a "
                         "shipped agent (OrbitalNavigation-v0 for cpu)")
     parser.add_argument("--checkpoint", type=pathlib.Path, help="default: examples/checkpoints/<task>.zip")
-    parser.add_argument("--minutes", type=float, default=1.0, help="minutes of reward-free interaction")
-    parser.add_argument("--context", type=int, default=10, help="observed steps before predicting")
-    parser.add_argument("--horizon", type=int, default=40, help="open-loop steps")
-    parser.add_argument("--worlds", type=int, default=8, help="worlds recording the trajectories")
-    parser.add_argument("--sequences", type=int, default=32, help="trajectories scored")
-    parser.add_argument("--every", type=int, default=150, help="score while adapting every N steps")
+    parser.add_argument("--minutes", type=positive_float, default=1.0, help="minutes of reward-free interaction")
+    parser.add_argument("--context", type=positive_int, default=10, help="observed steps before predicting")
+    parser.add_argument("--horizon", type=positive_int, default=40, help="open-loop steps")
+    parser.add_argument("--worlds", type=positive_int, default=8, help="worlds recording the trajectories")
+    parser.add_argument("--sequences", type=positive_int, default=32, help="trajectories scored")
+    parser.add_argument("--every", type=positive_int, default=150, help="score while adapting every N steps")
     parser.add_argument("--freeze", help="FreezePolicy preset (default: the preset's)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--compile", action="store_true", help="compiled update loops (the cpu protocol's; "
                         "a minute of compiling, worth it for adaptations over ~5 minutes)")
     parser.add_argument("--out", type=pathlib.Path, help="default: docs/world_model_<task>")

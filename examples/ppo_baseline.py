@@ -27,12 +27,12 @@ import time
 
 import numpy as np
 import torch
+from cli import non_negative_int, positive_int, task_option
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
+from tasks import DEGRADATIONS, make_env
 
 from sb3_dreamer.evaluation import ProgressCallback, evaluate_progress
-from cli import non_negative_int, positive_int, task_option
-from tasks import DEGRADATIONS, make_env
 
 NEWTON_TASKS = [task for task in DEGRADATIONS if task != "PointReach"]
 

@@ -31,12 +31,12 @@ from typing import Any
 
 import task_baselines
 import torch.distributed as dist
+from cli import non_negative_int, positive_int, task_option
 from curves import LearningCurve, plot_curves
 from gymnasium import spaces
 from protocol import PROTOCOLS, Protocol, select_protocol
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
-from cli import non_negative_int, positive_int, task_option
 from tasks import DEGRADATIONS, OBSERVATION_SCALES, REWARD_SCALES, TASK_OPTIONS, in_task_units, make_env
 
 from sb3_dreamer import DreamerV3

@@ -24,8 +24,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from cli import non_negative_int, positive_float, positive_int
 from adapt import CHECKPOINTS, adapt, evaluation_env, load_for_adaptation
+from cli import non_negative_int, positive_float, positive_int
 from pretrain import pretrain
 from protocol import PROTOCOLS, select_protocol
 from tasks import DEGRADATIONS

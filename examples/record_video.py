@@ -21,6 +21,7 @@ from collections.abc import Sequence
 from typing import Protocol
 
 import numpy as np
+from cli import non_negative_int, positive_float, positive_int
 from PIL import Image, ImageDraw
 from stable_baselines3.common.vec_env import VecEnv
 from task_baselines import TASKS, scripted_policy
@@ -111,15 +112,15 @@ def main(argv: Sequence[str] | None = None) -> list[pathlib.Path]:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", choices=sorted(TASKS), required=True)
     parser.add_argument("--checkpoint", type=pathlib.Path, help="a DreamerV3 zip (default: the scripted controller)")
-    parser.add_argument("--seconds", type=float, help="simulated time (default: one episode)")
-    parser.add_argument("--stride", type=int, default=5, help="render every N-th env step")
-    parser.add_argument("--fps", type=float, default=10.0, help="frames per second of the video")
-    parser.add_argument("--colors", type=int, default=32, help="GIF palette size")
-    parser.add_argument("--width", type=int, default=160)
-    parser.add_argument("--height", type=int, default=120)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--worlds", type=int, default=1, help="worlds per env (the failure hurts some more than others)")
-    parser.add_argument("--world", type=int, default=0, help="the world shown")
+    parser.add_argument("--seconds", type=positive_float, help="simulated time (default: one episode)")
+    parser.add_argument("--stride", type=positive_int, default=5, help="render every N-th env step")
+    parser.add_argument("--fps", type=positive_float, default=10.0, help="frames per second of the video")
+    parser.add_argument("--colors", type=positive_int, default=32, help="GIF palette size")
+    parser.add_argument("--width", type=positive_int, default=160)
+    parser.add_argument("--height", type=positive_int, default=120)
+    parser.add_argument("--seed", type=non_negative_int, default=0)
+    parser.add_argument("--worlds", type=positive_int, default=1, help="worlds per env (the failure hurts some more than others)")
+    parser.add_argument("--world", type=non_negative_int, default=0, help="the world shown")
     parser.add_argument("--device", default="cpu", help="simulation device")
     parser.add_argument("--format", nargs="+", choices=("gif", "mp4"), default=["gif"])
     parser.add_argument("--out", type=pathlib.Path, help="default: docs/video_<task>")

@@ -44,8 +44,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from cli import non_negative_int, positive_int
 from adapt import CHECKPOINTS, adapt, adaptation_env, evaluation_env, load_for_adaptation
+from cli import non_negative_int, positive_int
 from pretrain import policy_for, pretrain
 from protocol import PROTOCOLS, Protocol, select_protocol
 from tasks import DEGRADATIONS

@@ -16,6 +16,7 @@ import argparse
 from collections.abc import Sequence
 
 import numpy as np
+from cli import non_negative_int, positive_float, positive_int
 
 from newton_tasks import NewtonVecEnv, make_vec_env
 
@@ -75,10 +76,10 @@ def run_episode(env: NewtonVecEnv, controller: ScriptedRover, steps: int) -> tup
 
 def main(argv: Sequence[str] | None = None) -> dict[str, float]:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--worlds", type=int, default=16)
-    parser.add_argument("--seconds", type=float, default=120.0, help="episode length to run")
+    parser.add_argument("--worlds", type=positive_int, default=16)
+    parser.add_argument("--seconds", type=positive_float, default=120.0, help="episode length to run")
     parser.add_argument("--device", default=None)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--no-randomize", action="store_true", help="nominal physics (no domain randomisation)")
     args = parser.parse_args(argv)
 

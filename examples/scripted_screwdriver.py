@@ -15,6 +15,7 @@ import argparse
 from collections.abc import Sequence
 
 import numpy as np
+from cli import non_negative_float, non_negative_int, positive_float, positive_int
 
 from newton_tasks import make_vec_env
 
@@ -132,14 +133,14 @@ def run(env, steps: int, action_noise: float = 0.0, seed: int = 0) -> np.ndarray
 
 def main(argv: Sequence[str] | None = None) -> dict[str, np.ndarray]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--worlds", type=int, default=4)
-    parser.add_argument("--seconds", type=float, default=6.0, help="simulated time per run")
+    parser.add_argument("--worlds", type=positive_int, default=4)
+    parser.add_argument("--seconds", type=positive_float, default=6.0, help="simulated time per run")
     parser.add_argument("--device", default=None)
     parser.add_argument("--no-randomize", action="store_true", help="nominal physics instead of domain randomisation")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--decimation", type=int, help="physics steps per control step (default: the task's 10, 50 Hz)")
-    parser.add_argument("--action-scale", type=float, help="metres and radians per unit action (default: the task's)")
-    parser.add_argument("--action-noise", type=float, default=0.0, help="std of Gaussian noise on the actions")
+    parser.add_argument("--seed", type=non_negative_int, default=0)
+    parser.add_argument("--decimation", type=positive_int, help="physics steps per control step (default: the task's 10, 50 Hz)")
+    parser.add_argument("--action-scale", type=positive_float, help="metres and radians per unit action (default: the task's)")
+    parser.add_argument("--action-noise", type=non_negative_float, default=0.0, help="std of Gaussian noise on the actions")
     args = parser.parse_args(argv)
     options = {k: v for k, v in (("decimation", args.decimation), ("action_scale", args.action_scale)) if v is not None}
     results = {}

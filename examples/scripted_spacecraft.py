@@ -16,6 +16,7 @@ import argparse
 from collections.abc import Sequence
 
 import numpy as np
+from cli import non_negative_int, positive_int
 
 from newton_tasks import make_vec_env
 
@@ -91,9 +92,9 @@ def run_episode(env, controller: ScriptedSpacecraft) -> np.ndarray:
 
 def main(argv: Sequence[str] | None = None) -> dict[str, float]:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--worlds", type=int, default=16)
+    parser.add_argument("--worlds", type=positive_int, default=16)
     parser.add_argument("--device", default=None)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=non_negative_int, default=0)
     args = parser.parse_args(argv)
     results = {}
     for degradation in (None, "thruster_failure"):

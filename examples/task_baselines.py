@@ -26,14 +26,14 @@ from typing import Any
 
 import numpy as np
 import torch
+from cli import non_negative_float, non_negative_int, positive_float, positive_int, task_option
+from scripted_rover import ScriptedRover
+from scripted_screwdriver import ScriptedScrewdriver
+from scripted_spacecraft import ScriptedSpacecraft
 
 from newton_tasks import get_task_class, make_vec_env
 from sb3_dreamer.dreamer import Demonstrator
 from sb3_dreamer.evaluation import evaluate_progress
-from scripted_rover import ScriptedRover
-from scripted_screwdriver import ScriptedScrewdriver
-from scripted_spacecraft import ScriptedSpacecraft
-from cli import non_negative_int, positive_float, positive_int, task_option
 
 POLICIES = ("zero", "random", "scripted", "degraded")
 
@@ -184,7 +184,7 @@ def main() -> None:
     parser.add_argument("--threads", type=positive_int, default=1)
     parser.add_argument("--returns", action="store_true",
                         help="print full-episode returns of zero, random and scripted action instead")
-    parser.add_argument("--action-noise", type=float, nargs="*", default=[], metavar="STD",
+    parser.add_argument("--action-noise", type=non_negative_float, nargs="*", default=[], metavar="STD",
                         help="with --returns: also the scripted controller with Gaussian action noise of each std")
     parser.add_argument("--option", type=task_option, action="append", default=[], metavar="KEY=VALUE",
                         help="override a task option of every task run (repeatable)")

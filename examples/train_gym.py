@@ -13,6 +13,7 @@ import time
 
 import gymnasium as gym
 import torch
+from cli import non_negative_int, positive_float, positive_int
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
@@ -22,16 +23,16 @@ from sb3_dreamer import DreamerV3, presets
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="Pendulum-v1")
-    parser.add_argument("--steps", type=int, default=30_000)
+    parser.add_argument("--steps", type=positive_int, default=30_000)
     parser.add_argument("--preset", choices=["paper", "cpu"], default="paper")
     parser.add_argument("--size", default=None, help="override the preset's model size")
-    parser.add_argument("--train-ratio", type=float, default=512.0)
-    parser.add_argument("--learning-rate", type=float, default=None)
+    parser.add_argument("--train-ratio", type=positive_float, default=512.0)
+    parser.add_argument("--learning-rate", type=positive_float, default=None)
     parser.add_argument("--device", default="auto")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--eval-episodes", type=int, default=10)
+    parser.add_argument("--seed", type=non_negative_int, default=0)
+    parser.add_argument("--eval-episodes", type=positive_int, default=10)
     parser.add_argument("--save", default=None, help="path to save the trained model")
-    parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads on CPU")
+    parser.add_argument("--threads", type=positive_int, default=None, help="torch intra-op threads on CPU")
     parser.add_argument("--compile", action=argparse.BooleanOptionalAction, default=None,
                         help="torch.compile the update's loops (default: on CUDA only)")
     args = parser.parse_args()

@@ -20,8 +20,8 @@ import traceback
 import torch
 
 from sb3_dreamer import DreamerV3
-from sb3_dreamer.dreamer import REPLAY_FORMAT
 from sb3_dreamer.checkpoint import CheckpointEvery, RunFolder
+from sb3_dreamer.dreamer import REPLAY_FORMAT
 from tests.conftest import TEST_KWARGS
 from tests.toy_envs import PointReach
 

@@ -36,4 +36,4 @@ def test_real_time_ratio_is_interaction_seconds_per_wall_second(monkeypatch):
 def test_bad_update_count_is_refused(capsys):
     with pytest.raises(SystemExit):
         benchmark_adaptation.main(["--updates", "0"])
-    assert "--updates must be positive" in capsys.readouterr().err
+    assert "--updates: must be a positive integer, got 0" in capsys.readouterr().err

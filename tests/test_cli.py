@@ -45,3 +45,14 @@ def test_user_scripts_refuse_non_positive_episodes(script, capsys):
     with pytest.raises(SystemExit):
         importlib.import_module(script).main(["--episodes", "0"])
     assert "--episodes: must be a positive integer, got 0" in capsys.readouterr().err
+
+
+def test_every_numeric_argument_of_the_examples_is_range_checked():
+    """No example parses a count or a time with a bare ``int``/``float`` (which takes -5 or 0 as
+    given); ``--log-std-init``, a log, is the one real number without a range."""
+    examples = pathlib.Path(cli.__file__).parent
+    bare = [f"{path.name}:{number}: {line.strip()}"
+            for path in sorted(examples.glob("*.py"))
+            for number, line in enumerate(path.read_text().splitlines(), 1)
+            if ("type=int" in line or "type=float" in line) and "--log-std-init" not in line]
+    assert not bare, "\n".join(bare)
