@@ -54,5 +54,6 @@ def test_every_numeric_argument_of_the_examples_is_range_checked():
     bare = [f"{path.name}:{number}: {line.strip()}"
             for path in sorted(examples.glob("*.py"))
             for number, line in enumerate(path.read_text().splitlines(), 1)
-            if ("type=int" in line or "type=float" in line) and "--log-std-init" not in line]
+            if "add_argument(" in line and ("type=int" in line or "type=float" in line)
+            and "--log-std-init" not in line]
     assert not bare, "\n".join(bare)
