@@ -101,13 +101,13 @@ def _process_alive(pid: int) -> bool:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    except PermissionError:  # another user's process: alive
-        return True
+    except PermissionError:  # another user's process
+        pass
     return True
 
 
 class RunFolder:
-    """The checkpoints of one run in ``folder``; the newest ``keep`` complete ones are kept."""
+    """The checkpoints of one run in ``folder``; the newest ``keep`` intact ones are kept."""
 
     def __init__(self, folder: str | pathlib.Path, keep: int = 2) -> None:
         self.folder = pathlib.Path(folder)
