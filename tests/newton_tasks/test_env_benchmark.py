@@ -2,18 +2,13 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
-from pathlib import Path
 
-BENCHMARK = Path(__file__).resolve().parents[2] / "examples" / "env_benchmark.py"
+from tests.example_scripts import load_example
 
 
 def test_env_benchmark_reports_each_world_count(capsys):
-    spec = importlib.util.spec_from_file_location("env_benchmark", BENCHMARK)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    rows = module.main(["--env", "OrbitalNavigation-v0", "--device", "cpu", "--worlds", "1", "3",
+    rows = load_example("env_benchmark").main(["--env", "OrbitalNavigation-v0", "--device", "cpu", "--worlds", "1", "3",
                         "--seconds", "0.05", "--numpy-max-worlds", "1"])
     assert [row["worlds"] for row in rows] == [1, 3]
     assert all(row["step_torch"] > 0 for row in rows)

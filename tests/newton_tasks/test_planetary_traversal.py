@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -14,20 +11,13 @@ from newton_tasks import make_vec_env
 from newton_tasks.robots import rover
 from newton_tasks.tasks.planetary_traversal import SEIZED_STEER_ANGLE, PlanetaryTraversalConfig
 from newton_tasks.terrain import FEATURES, TerrainConfig, generate_course
+from tests.example_scripts import load_example
 
 TASK = "PlanetaryTraversal-v0"
 WHEEL_SPEED_PER_ACTION = 1.5708
 """rad/s of wheel speed per unit wheel action (TASKS.md)."""
 SEIZED = [rover.FRONT_RIGHT_WHEEL, rover.FRONT_RIGHT_STEER]
 FREE = [j for j in range(rover.NUM_JOINTS) if j not in SEIZED]
-EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "scripted_rover.py"
-
-
-def _load_example():
-    spec = importlib.util.spec_from_file_location("scripted_rover", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def root_pose(env) -> tuple[np.ndarray, np.ndarray]:
@@ -233,7 +223,7 @@ SCRIPTED_STEPS = 750  # 30 s
 
 
 def test_scripted_controller_solves_and_failure_hurts():
-    scripted = _load_example()
+    scripted = load_example("scripted_rover")
     env = make_vec_env(TASK, num_envs=16, device="cpu", seed=11, proprio="joints")
     failed = np.arange(16) >= 8
     env.set_degradation("wheel_failure", worlds=np.flatnonzero(failed))

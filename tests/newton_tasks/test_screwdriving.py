@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -15,21 +13,14 @@ from gymnasium.utils.env_checker import check_env
 from newton_tasks import make_vec_env
 from newton_tasks.robots import arm
 from newton_tasks.screw_thread import ScrewSpec
+from tests.example_scripts import load_example
 
 TASK = "Screwdriving-v0"
 PITCH = 1.25e-3
 BIT_COORD = arm.ARM_DOF
-EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "scripted_screwdriver.py"
 
 
-def _load_example():
-    spec = importlib.util.spec_from_file_location("scripted_screwdriver", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-scripted = _load_example()
+scripted = load_example("scripted_screwdriver")
 
 
 def bit_angle(env) -> np.ndarray:
