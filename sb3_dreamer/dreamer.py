@@ -31,11 +31,11 @@ from sb3_dreamer.validation import (
     check_adaptation_arguments,
     check_capacity,
     check_device,
-    check_int,
     check_learn_arguments,
     check_model_arguments,
     check_policy,
     check_real,
+    check_seed,
     make_config,
 )
 from sb3_dreamer.world_model import Latent
@@ -112,8 +112,7 @@ class DreamerV3(BaseAlgorithm):
         _init_setup_model: bool = True,
     ) -> None:
         check_policy(policy, self.policy_aliases)
-        if seed is not None:
-            check_int("seed", seed, 0, 2**32 - 1)
+        check_seed(seed)
         check_device(device)
         super().__init__(
             policy,
@@ -591,8 +590,7 @@ class DreamerV3(BaseAlgorithm):
             raise TypeError(f"load() got unknown overrides {unknown}; it accepts {list(cls.LOAD_OVERRIDES)}")
         files.check_model_file(path)
         check_device(device)
-        if kwargs.get("seed") is not None:
-            check_int("seed", kwargs["seed"], 0, 2**32 - 1)
+        check_seed(kwargs.get("seed"))
         model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
         # The loaded optimiser state carries the saved settings; the model's (maybe overridden) ones apply.
         cfg = model.dreamer_config

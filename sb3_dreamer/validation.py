@@ -170,6 +170,12 @@ def check_policy(policy: Any, policy_aliases: Mapping[str, type]) -> None:
         raise TypeError(f"policy must be one of {sorted(policy_aliases)} or a DreamerPolicy class, got {policy!r}")
 
 
+def check_seed(seed: Any) -> None:
+    """None, or an integer numpy's generators take: [0, 2^32)."""
+    if seed is not None:
+        check_int("seed", seed, 0, 2**32 - 1)
+
+
 def check_device(device: Any) -> None:
     """``"auto"``, a device name or a ``torch.device``; a CUDA device asked for on a machine without
     one gets a warning, where SB3 falls back to the CPU without a word."""
