@@ -3,7 +3,7 @@ reward-free adaptation.
 
     python examples/diagnose_world_model.py                        # shipped orbital agent, cpu protocol
     python examples/diagnose_world_model.py --freeze anchored \
-        --out docs/world_model_OrbitalNavigation-v0_anchored        # KL + reconstruction (ours)
+        --out docs/results/world_model/OrbitalNavigation-v0_anchored  # KL + reconstruction (ours)
     python examples/diagnose_world_model.py --preset quick --context 5 --horizon 10 --every 100  # PointReach
 
 Real trajectories are recorded once with the pre-trained policy on the nominal and on the broken
@@ -94,14 +94,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--compile", action="store_true", help="compiled update loops (the cpu protocol's; "
                         "a minute of compiling, worth it for adaptations over ~5 minutes)")
-    parser.add_argument("--out", type=pathlib.Path, help="default: docs/world_model_<task>")
+    parser.add_argument("--out", type=pathlib.Path, help="default: docs/results/world_model/<task>")
     args = parser.parse_args(argv)
 
     protocol = select_protocol(args.preset)
     freeze = args.freeze or protocol.freeze
     task = args.task or next(t for t in protocol.tasks if (CHECKPOINTS / f"{t}.zip").exists())
     checkpoint = args.checkpoint or CHECKPOINTS / f"{task}.zip"
-    out = args.out or pathlib.Path("docs") / f"world_model_{task}"
+    out = args.out or pathlib.Path("docs/results/world_model") / task
     broken = make_env(task, broken=True, num_envs=1, seed=args.seed, randomize=False, device="cpu")
     model = DreamerV3.load(checkpoint, env=broken, device="cpu", compile=args.compile)
     model.set_random_seed(args.seed)

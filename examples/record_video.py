@@ -10,7 +10,7 @@ their own observations; world ``--world`` of ``--worlds`` is shown (a failure hu
 than others). Every ``--stride``-th step is rendered (Newton's ray-traced camera, headless, on CPU
 or GPU), shrunk to ``--width`` x ``--height`` and labelled with the failure and the current
 ``info["progress"]``. The GIF plays at ``--fps``, so one GIF second is ``stride * control_dt * fps``
-seconds of simulation. Writes ``<out>.gif`` (default ``docs/video_<task>``).
+seconds of simulation. Writes ``<out>.gif`` (default ``docs/videos/<task>``).
 """
 
 from __future__ import annotations
@@ -123,7 +123,7 @@ def main(argv: Sequence[str] | None = None) -> list[pathlib.Path]:
     parser.add_argument("--world", type=non_negative_int, default=0, help="the world shown")
     parser.add_argument("--device", default="cpu", help="simulation device")
     parser.add_argument("--format", nargs="+", choices=("gif", "mp4"), default=["gif"])
-    parser.add_argument("--out", type=pathlib.Path, help="default: docs/video_<task>")
+    parser.add_argument("--out", type=pathlib.Path, help="default: docs/videos/<task>")
     args = parser.parse_args(argv)
 
     from newton_tasks import make_vec_env
@@ -146,7 +146,7 @@ def main(argv: Sequence[str] | None = None) -> list[pathlib.Path]:
     env = next(iter(envs.values()))
     steps = env.task.config.episode_steps if args.seconds is None else round(args.seconds / env.control_dt)
     frames = record(envs, policies, steps, args.stride, (args.width, args.height))
-    out = args.out or pathlib.Path("docs") / f"video_{args.task}"
+    out = args.out or pathlib.Path("docs/videos") / args.task
     paths = [write(frames, out.with_suffix(f".{fmt}"), args.fps, args.colors) for fmt in args.format]
     speed = args.stride * env.control_dt * args.fps
     for path in paths:
