@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The GPU rows of the README's "Measured performance": our update, the peer's beside it in the same
+# The GPU rows of docs/results/performance.md: our update, the peer's beside it in the same
 # process, and reward-free adaptation against real time, on one CUDA device.
 #
 #   bash examples/benchmark_gpu.sh PEER_SRC [OUT_DIR]
