@@ -30,14 +30,24 @@ def _relative(page: Path) -> str:
     return str(page.relative_to(ROOT))
 
 
-def _links(page: Path) -> list[str]:
-    """Markdown link and image targets that point into the repository, without their anchors."""
+def _links(page: Path, anchors: bool = False) -> list[str]:
+    """Markdown link and image targets that point into the repository, without their anchors
+    (with them, ``#anchor`` alone meaning this page, when ``anchors``)."""
     targets = []
     for target in LINK.findall(FENCE.sub("", page.read_text())):
-        if re.match(r"^[a-z]+:", target) or target.startswith("#"):
+        if re.match(r"^[a-z]+:", target):
             continue
-        targets.append(target.split("#", 1)[0])
-    return targets
+        if anchors:
+            targets.append(target if "#" in target else "")
+        elif not target.startswith("#"):
+            targets.append(target.split("#", 1)[0])
+    return [target for target in targets if target]
+
+
+def _slugs(page: Path) -> set[str]:
+    """GitHub's anchors of a page's headings: lower case, punctuation dropped, spaces to dashes."""
+    headings = re.findall(r"^#+ (.+)$", FENCE.sub("", page.read_text()), re.M)
+    return {re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-") for heading in headings}
 
 
 def _expand(word: str) -> list[str]:
@@ -101,6 +111,17 @@ def test_every_link_of_a_page_points_at_a_file_that_exists(page):
 
 
 @pytest.mark.parametrize("page", CHECKED_PAGES, ids=_relative)
+def test_every_link_to_a_heading_finds_it(page):
+    missing = []
+    for target in _links(page, anchors=True):
+        path, anchor = target.split("#", 1)
+        linked = (page.parent / path).resolve() if path else page
+        if linked.suffix == ".md" and anchor not in _slugs(linked):
+            missing.append(target)
+    assert not missing, f"{_relative(page)} links to missing headings {missing}"
+
+
+@pytest.mark.parametrize("page", CHECKED_PAGES, ids=_relative)
 def test_every_repository_path_a_page_names_exists(page):
     missing = [path for path in _code_paths(page) if not _exists(ROOT / path)]
     assert not missing, f"{_relative(page)} names missing {missing}"
@@ -135,3 +156,5 @@ def test_the_checker_finds_paths_and_links():
     assert "docs/results/pretraining/pretrain_Screwdriving-v0_cpu.csv" in _code_paths(page)
     assert "examples/tasks.py" in _code_paths(page)
     assert _exists(ROOT / "examples/tasks.TASK_OPTIONS") and not _exists(ROOT / "docs/nothing.md")
+    assert "on-the-pointreach-toy" in _slugs(DOCS / "results" / "paper_comparison.md")
+    assert "../newton_tasks.md#reference-scores" in _links(DOCS / "results" / "README.md", anchors=True)
