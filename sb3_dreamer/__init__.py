@@ -5,4 +5,4 @@ from sb3_dreamer.dreamer import DreamerV3
 from sb3_dreamer.policies import DreamerPolicy, MlpPolicy, MultiInputPolicy
 
 __all__ = ["DreamerV3", "DreamerPolicy", "MlpPolicy", "MultiInputPolicy", "presets"]
-__version__ = "0.1.0"
+__version__ = "0.2.0"

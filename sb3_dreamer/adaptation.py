@@ -60,7 +60,7 @@ class FreezePolicy:
 
         ``"anchored"`` (ours) trains the paper's parts on the KL plus the reconstruction loss
         through the frozen decoder. It needs no reward; it keeps the sequence model's state
-        readable by the frozen heads, which the KL alone lets drift (see the README).
+        readable by the frozen heads, which the KL alone lets drift (`docs/adaptation.md`).
         ``"none"`` keeps the whole world model as pre-trained, so only the actor-critic retrains:
         the control that shows what updating the world model adds.
         """

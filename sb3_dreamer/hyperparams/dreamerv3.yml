@@ -3,7 +3,7 @@
 # buffer_size, learning_starts, config, compile, ...) or a Zoo key (n_timesteps, n_envs, policy,
 # env_kwargs, normalize, ...). The learning rate must be a number: the recipe has its own warm-up.
 
-# presets.CPU at train ratio 128, as measured in the README ("Learning"): mean return about -220
+# presets.CPU at train ratio 128, as measured in docs/recipe.md: mean return about -220
 # after 15 K steps (7.4 K updates; 6-7 min on a CPU with compiled loops, 25-29 min eager).
 Pendulum-v1: &cpu_gym
   n_timesteps: 15000
