@@ -49,8 +49,8 @@ class Protocol:
 #: 1.2 K updates leave no room for the paper's 10x lower rate), and reward-free adaptation uses
 #: the ``anchored`` freeze policy: the paper's ``dynamics`` plus the reconstruction loss through
 #: the frozen decoder. With the KL alone the debug model's state drifts where its frozen heads
-#: misread it, and two of three seeds end up pushing into the wall (README, "Reward-free
-#: adaptation on the toy, measured").
+#: misread it, and two of three seeds end up pushing into the wall
+#: (``docs/results/paper_comparison.md``, on the PointReach toy).
 QUICK = Protocol(
     tasks=("PointReach",),
     model=dict(presets.CPU),
@@ -64,7 +64,7 @@ QUICK = Protocol(
 
 #: Ours, for the three Newton tasks on a 2-core CPU (one torch thread; the update bounds the run:
 #: the tasks simulate at ~1 M env-steps/s for orbital navigation). Departures from the paper, each
-#: measured on ``OrbitalNavigation-v0`` (README, "Pre-training on the CPU"):
+#: measured on ``OrbitalNavigation-v0`` (docs/results/pretraining.md):
 #:   - size1m widths with batch 8 x 32 and imagination from the last 8 of 32 posterior states:
 #:     ~4x cheaper updates than 16 x 64 from every state; noisier gradients, fewer imagined starts.
 #:     The ``debug`` widths of ``presets.CPU`` are ~1.5x cheaper still but too small for 39-D
@@ -83,7 +83,8 @@ QUICK = Protocol(
 #: of the pre-training rate as in the paper (4e-6 against 4e-5); noise 0.02 as in the paper. The
 #: actor-critic adapts at 3e-5, a tenth of the protocol's pre-training rate and near the recipe's
 #: (the paper adapts at its pre-training rates): at 3e-4 the privileged traversal agent fell from
-#: 0.45 (zero-shot) to 0.16 within the first episode, and with 3e-5 it rose to 0.66 (seed 0, README).
+#: 0.45 (zero-shot) to 0.16 within the first episode, and with 3e-5 it rose to 0.66 (seed 0,
+#: ``docs/results/paper_comparison.md``).
 #: A shorter window cannot show the paper's late decay (after 30-40 min).
 #: Traversal and screwdriving, two more departures (``task_config``, ``demonstrations``):
 #:   - the actor's std bounded to [0.05, 0.15] (traversal) and [0.001, 0.05] (screwdriving) instead
@@ -95,11 +96,12 @@ QUICK = Protocol(
 #:     examples/scripted_screwdriver.py --seconds 15 --decimation 50 --action-scale 0.01
 #:     --action-noise 0.01 --worlds 8 --seed 12345``).
 #:   - the first 48 K env steps are the scripted controller's (``examples/task_baselines.py``;
-#:     traversal's with noise 0.05, which costs it nothing at 6.25 Hz), trained on at the usual
-#:     ratio: the replay then holds
-#:     states a competent policy reaches, which an agent exploring from scratch reached in neither
-#:     task within 260 K steps (traversal parks: SRB's reward pays a parked rover 73% of the
-#:     scripted return; screwdriving earns nothing until the tip is inside a socket 1 mm wide).
+#:     traversal's and orbital navigation's with noise 0.05, which costs them nothing), trained on
+#:     at the usual ratio: the replay then holds states a competent policy reaches, which an agent
+#:     exploring from scratch reached in none of the tasks within 260 K steps (traversal parks:
+#:     SRB's reward pays a parked rover 73% of the scripted return; screwdriving earns nothing
+#:     until the tip is inside a socket 1 mm wide; on the pose-tracking orbital task, progress
+#:     stayed at 0.001-0.010 for 408 K steps, ``docs/tasks/orbital_navigation.md``).
 #:     On traversal the actor never copies them: it learns in imagination as usual, from replay
 #:     states that include theirs. The cost: the agent is not learned from scratch, as the paper's.
 #:   - screwdriving also clones the demonstrated actions (``scale_bc=1``: the actor's negative
@@ -111,7 +113,7 @@ QUICK = Protocol(
 #: failure barely hurts) the paper's ``dynamics`` (KL only) took progress from 0.73 to 0.33 in the
 #: window and made the world model's predictions worse; ``anchored`` lost less (0.64, above
 #: ``dynamics`` on each of three seeds) and improved the predictions. On traversal both collapse
-#: on three seeds, ``anchored`` further (README, "The paper's comparison on the Newton tasks");
+#: on three seeds, ``anchored`` further (docs/results/paper_comparison.md);
 #: ``reproduce_paper.py`` runs both.
 CPU = Protocol(
     tasks=("OrbitalNavigation-v0", "PlanetaryTraversal-v0", "Screwdriving-v0"),
@@ -129,8 +131,8 @@ CPU = Protocol(
         "PlanetaryTraversal-v0": {"actor_min_std": 0.05, "actor_max_std": 0.15},
         "Screwdriving-v0": {"actor_min_std": 0.001, "actor_max_std": 0.05, "scale_bc": 1.0},
     },
-    demonstrations={"PlanetaryTraversal-v0": 48_000, "Screwdriving-v0": 48_000},
-    demonstration_noise={"PlanetaryTraversal-v0": 0.05},
+    demonstrations={"OrbitalNavigation-v0": 48_000, "PlanetaryTraversal-v0": 48_000, "Screwdriving-v0": 48_000},
+    demonstration_noise={"OrbitalNavigation-v0": 0.05, "PlanetaryTraversal-v0": 0.05},
 )
 
 #: The paper: size1m, 20 M pre-training steps at ratio 32 on 512 randomised worlds; 60 minutes

@@ -58,9 +58,13 @@ class ScriptedSpacecraft:
         kd: thrust command per m/s of body-frame velocity.
         k_attitude: torque command per radian of rotation to the target's orientation.
         k_rate: torque command per rad/s of body angular velocity.
+
+    The default gains were chosen on the 16 worlds of seed 0 of the pose-tracking task
+    (``track_attitude=True, target_step=(0.02, 0.08)``) and score 0.89-0.90 on those of seeds 1 and 2
+    (``docs/tasks/orbital_navigation.md``).
     """
 
-    def __init__(self, kp: float = 2.0, kd: float = 4.0, k_attitude: float = 1.0, k_rate: float = 3.0):
+    def __init__(self, kp: float = 8.0, kd: float = 4.0, k_attitude: float = 3.0, k_rate: float = 1.0):
         self.kp = kp
         self.kd = kd
         self.k_attitude = k_attitude

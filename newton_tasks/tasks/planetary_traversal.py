@@ -38,6 +38,7 @@ from ..randomization import Randomization
 from ..robots import rover
 from ..task import Sim, Task, TaskConfig
 from ..terrain import Course, TerrainConfig, add_course, flat_course, generate_course, incline_course
+from ..validation import check_real
 
 REWARD_NORMALISER = 40.0
 NUM_JOINTS = wp.constant(rover.NUM_JOINTS)
@@ -70,6 +71,8 @@ class PlanetaryTraversalConfig(TaskConfig):
 
     Attributes:
         target_speed: speed to track along the line, m/s.
+        speed_tolerance: m^2/s^2; the reward's velocity progress is ``exp(-shortfall^2 / speed_tolerance)``
+            for the speed ``shortfall`` below ``target_speed`` (SRB: 0.05, which pays a parked rover 0.64).
         spawn_jitter: start position in U(-x, x) metres per axis around a spawn pad; yaw is U(-pi, pi).
         terrain: ``"course"`` (the procedural obstacle course), ``"flat"`` or ``"incline"``.
         terrain_seed: seed of the course.
@@ -89,6 +92,7 @@ class PlanetaryTraversalConfig(TaskConfig):
     episode_steps: int = 3000
     substeps: int = 1
     target_speed: float = 0.15
+    speed_tolerance: float = 0.05
     spawn_jitter: float = 0.1
     terrain: str = "course"
     terrain_seed: int = 0
@@ -105,6 +109,7 @@ class PlanetaryTraversalConfig(TaskConfig):
             raise ValueError(f"terrain must be one of {TERRAINS}, got {self.terrain!r}")
         if self.proprio not in PROPRIO_SIZES:
             raise ValueError(f"proprio must be one of {sorted(PROPRIO_SIZES)}, got {self.proprio!r}")
+        check_real(f"{type(self).__qualname__}.speed_tolerance", self.speed_tolerance, low=0.0, low_open=True)
 
 
 @wp.kernel
@@ -141,12 +146,14 @@ def _line_frame(p: wp.vec3, start: wp.vec3, heading: wp.vec3):
 
 
 @wp.func
-def traversal_reward(rate: float, lateral: float, speed_along: float, up_z: float, target_speed: float):
+def traversal_reward(rate: float, lateral: float, speed_along: float, up_z: float, target_speed: float,
+                     speed_tolerance: float):
     """Sum of SRB's five terms (unnormalised) from the mean squared action change, the lateral offset [m],
-    the velocity along the line [m/s] and the z of the body's up axis (< 0: rolled or pitched past 90 deg)."""
+    the velocity along the line [m/s] and the z of the body's up axis (< 0: rolled or pitched past 90 deg);
+    ``speed_tolerance`` [m^2/s^2] divides the squared speed shortfall in the velocity progress."""
     lat = wp.abs(lateral)
     shortfall = wp.min(speed_along - target_speed, 0.0)
-    velocity_progress = wp.exp(-lat) * wp.exp(-shortfall * shortfall / 0.05)
+    velocity_progress = wp.exp(-lat) * wp.exp(-shortfall * shortfall / speed_tolerance)
     r = rewards.linear(rate, -0.05, 4.0)
     r += rewards.linear(1.0 - wp.exp(-lat), -1.0, 4.0)
     r += rewards.linear(velocity_progress, 8.0, 8.0)
@@ -166,7 +173,7 @@ def traversal_progress(along: float, lateral: float, elapsed: float, target_spee
 @wp.kernel
 def _evaluate_kernel(
     root_body: wp.array[wp.int32], body_q: wp.array[wp.transform], body_qd: wp.array[wp.spatial_vector],
-    gravity: wp.array[wp.vec3], control_dt: float, target_speed: float,
+    gravity: wp.array[wp.vec3], control_dt: float, target_speed: float, speed_tolerance: float,
     actions: wp.array2d[float], last_actions: wp.array2d[float],
     start: wp.array[wp.vec3], heading: wp.array[wp.vec3],
     prev_velocity: wp.array[wp.vec3], imu_acceleration: wp.array[wp.vec3], elapsed_steps: wp.array[wp.int32],
@@ -188,7 +195,8 @@ def _evaluate_kernel(
     p = wp.transform_get_translation(X)
     lat = _line_frame(p, start[w], heading[w])
     up_z = wp.quat_rotate(rot, wp.vec3(0.0, 0.0, 1.0))[2]
-    reward[w] = traversal_reward(rate, lat, wp.dot(v, heading[w]), up_z, target_speed) / REWARD_NORMALISER
+    reward[w] = traversal_reward(rate, lat, wp.dot(v, heading[w]), up_z, target_speed,
+                                 speed_tolerance) / REWARD_NORMALISER
     n = elapsed_steps[w] + 1
     elapsed_steps[w] = n
     along = wp.dot(p - start[w], heading[w])
@@ -366,8 +374,8 @@ class PlanetaryTraversal(Task):
         s = self.sim.state
         wp.launch(_evaluate_kernel, dim=self.num_worlds, device=self.sim.device, inputs=[
             self.root_bodies, s.body_q, s.body_qd, self.sim.model.gravity, self.config.control_dt,
-            self.config.target_speed, self.actions, self.last_actions, self.start, self.heading,
-            self.prev_velocity, self.imu_acceleration, self.elapsed_steps,
+            self.config.target_speed, self.config.speed_tolerance, self.actions, self.last_actions, self.start,
+            self.heading, self.prev_velocity, self.imu_acceleration, self.elapsed_steps,
         ], outputs=[self.reward, self.progress, self.terminated])
 
     def observe(self) -> None:

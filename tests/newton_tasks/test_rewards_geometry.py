@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import warp as wp
 
 from newton_tasks import geometry, rewards
@@ -169,29 +170,41 @@ def test_screwdriving_normaliser_is_srbs_rule():
 
 
 @wp.kernel
-def _traversal_kernel(x: wp.array2d[float], out: wp.array2d[float]):
+def _traversal_kernel(x: wp.array2d[float], speed_tolerance: float, out: wp.array2d[float]):
     i = wp.tid()
-    out[i, 0] = planetary_traversal.traversal_reward(x[i, 0], x[i, 1], x[i, 2], x[i, 3], 0.15)
+    out[i, 0] = planetary_traversal.traversal_reward(x[i, 0], x[i, 1], x[i, 2], x[i, 3], 0.15, speed_tolerance)
     out[i, 1] = planetary_traversal.traversal_progress(x[i, 4], x[i, 1], x[i, 5], 0.15)
 
 
-def run_traversal(x: np.ndarray) -> np.ndarray:
+def run_traversal(x: np.ndarray, speed_tolerance: float = 0.05) -> np.ndarray:
     out = wp.zeros((len(x), 2), dtype=float, device="cpu")
-    wp.launch(_traversal_kernel, dim=len(x), inputs=[wp.array(np.asarray(x, np.float32), dtype=float, device="cpu")],
-              outputs=[out], device="cpu")
+    wp.launch(_traversal_kernel, dim=len(x), inputs=[wp.array(np.asarray(x, np.float32), dtype=float, device="cpu"),
+                                                     speed_tolerance], outputs=[out], device="cpu")
     return out.numpy()
 
 
-def test_traversal_reward_terms_and_weights_are_srbs():
+@pytest.mark.parametrize("speed_tolerance", [0.05, 0.01])
+def test_traversal_reward_terms_and_weights_are_srbs(speed_tolerance):
+    """SRB's five terms; ``speed_tolerance`` 0.05 is SRB's own shortfall tolerance."""
     rng = np.random.default_rng(2)
     n = 512
     rate, lat, v, up = rng.uniform(0, 2, n), rng.uniform(-3, 3, n), rng.uniform(-0.3, 0.4, n), rng.uniform(-1, 1, n)
-    got = run_traversal(np.stack([rate, lat, v, up, np.zeros(n), np.ones(n)], 1))[:, 0]
-    V = np.exp(-np.abs(lat)) * np.exp(-np.minimum(v - 0.15, 0) ** 2 / 0.05)
+    got = run_traversal(np.stack([rate, lat, v, up, np.zeros(n), np.ones(n)], 1), speed_tolerance)[:, 0]
+    V = np.exp(-np.abs(lat)) * np.exp(-np.minimum(v - 0.15, 0) ** 2 / speed_tolerance)
     expected = (np.clip(-0.05 * rate, -4, 4) + np.clip(-(1 - np.exp(-np.abs(lat))), -4, 4) + np.clip(8 * V, -8, 8)
                 + np.clip(32 * V * (1 - np.tanh(rate / 0.2)), -32, 32) + np.where(up < 0, -16.0, 0.0))
     np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-5)
     assert planetary_traversal.REWARD_NORMALISER == 40.0  # SRB's max(best 8 + 32, |worst| 4 + 4 + 16)
+
+
+def test_a_tight_speed_tolerance_stops_paying_a_parked_rover():
+    """On the line with a steady action: SRB's tolerance pays a parked rover 0.64 of the per-step
+    maximum, 0.01 pays it 0.11, and both pay a rover at the target speed the maximum."""
+    parked_and_driving = np.array([[0.0, 0.0, 0.0, 1.0, 0.0, 1.0], [0.0, 0.0, 0.15, 1.0, 0.0, 1.0]])
+    srb = run_traversal(parked_and_driving, 0.05)[:, 0] / planetary_traversal.REWARD_NORMALISER
+    tight = run_traversal(parked_and_driving, 0.01)[:, 0] / planetary_traversal.REWARD_NORMALISER
+    np.testing.assert_allclose(srb, [np.exp(-0.15 ** 2 / 0.05), 1.0], atol=1e-5)
+    np.testing.assert_allclose(tight, [np.exp(-0.15 ** 2 / 0.01), 1.0], atol=1e-5)
 
 
 def test_traversal_progress_on_hand_made_states():

@@ -53,6 +53,11 @@ def test_every_task_config_checks_the_timing_fields(task_id):
         make_vec_env(task_id, device="cpu", decimation=-2)
 
 
+def test_traversal_refuses_a_speed_tolerance_that_is_not_positive():
+    with pytest.raises(ValueError, match=r"speed_tolerance must be a finite number > 0\.0, got 0\.0"):
+        make_vec_env("PlanetaryTraversal-v0", device="cpu", speed_tolerance=0.0)
+
+
 def test_task_configs_are_checked_when_made():
     with pytest.raises(ValueError, match="physics_dt"):
         OrbitalNavigationConfig(physics_dt=-0.01)
