@@ -5,6 +5,10 @@ the tool pointing down, descends into the socket with a small preload and runs t
 tip is inside. On the nominal arm this seats the bolt; with the tool bent by 15 deg at the flange the
 real tip lands ~2 cm beside the socket and the bolt never turns.
 
+Told the bend (``bend=`` the task's ``MountMisalignment``, the failure-aware reference), it places
+the real tip instead: the tip sits at a fixed offset and rotation from the nominal TCP, so it
+commands the nominal TCP that puts the real tip over the socket with the real tool axis down.
+
     python examples/scripted_screwdriver.py --worlds 4 --seconds 6
     python examples/scripted_screwdriver.py --seconds 15 --decimation 50 --action-scale 0.01 --action-noise 0.01
 """
@@ -17,7 +21,9 @@ from collections.abc import Sequence
 import numpy as np
 from cli import non_negative_float, non_negative_int, positive_float, positive_int
 
-from newton_tasks import make_vec_env
+from newton_tasks import get_task_class, make_vec_env
+from newton_tasks.degradation import MountMisalignment
+from newton_tasks.robots.arm import TOOL_LENGTH
 
 SOCKET_DEPTH = 3.95e-3
 
@@ -69,18 +75,23 @@ class ScriptedScrewdriver:
         abort_tolerance: horizontal error above which a descent is abandoned for a new alignment [m].
         max_step: largest command change per step, metres and radians; never more than one unit
             action (``action_scale``), so that the action sent is the step integrated here.
+        bend: the tool's known mount misalignment (``None``: the nominal tool).
     """
 
     def __init__(self, action_scale: float = 0.1, hover: float = 0.01, preload: float = 0.002,
                  align_tolerance: float = 5e-4, abort_tolerance: float = 2e-3,
-                 max_step: tuple[float, float] = (0.002, 0.03)):
+                 max_step: tuple[float, float] = (0.002, 0.03), bend: MountMisalignment | None = None):
         self.action_scale = action_scale
         self.hover = hover
         self.preload = preload
         self.align_tolerance = align_tolerance
         self.abort_tolerance = abort_tolerance
         self.max_step = (min(max_step[0], action_scale), min(max_step[1], action_scale))
-        self.target_rot = np.diag([1.0, -1.0, -1.0])  # tool z straight down, like the socket frame
+        bent = np.eye(3) if bend is None else rotvec_to_matrix(
+            np.radians(bend.angle_deg) * np.asarray(bend.axis, dtype=np.float64)[None] / np.linalg.norm(bend.axis))[0]
+        tool = np.array([0.0, 0.0, TOOL_LENGTH])
+        self.tip_offset = bent @ tool - tool  # the real tip in the nominal TCP frame, from the nominal TCP
+        self.target_rot = np.diag([1.0, -1.0, -1.0]) @ bent.T  # the real tool z straight down, like the socket frame
 
     def reset(self, obs: dict[str, np.ndarray], worlds: np.ndarray | None = None) -> None:
         """Start from the TCP pose observed after a reset, in every world or in the ``worlds`` flagged."""
@@ -99,25 +110,28 @@ class ScriptedScrewdriver:
         """Actions (N, 7) for observations ``obs``."""
         tcp = obs["proprio"][:, 0:3].astype(np.float64)
         mouth = tcp + obs["state"][:, 0:3]
-        horizontal = np.linalg.norm(mouth[:, :2] - tcp[:, :2], axis=1)
+        tip = tcp + rot6d_to_matrix(obs["proprio"][:, 3:9].astype(np.float64)) @ self.tip_offset
+        horizontal = np.linalg.norm(mouth[:, :2] - tip[:, :2], axis=1)
         limit = np.where(self.descending, self.abort_tolerance, self.align_tolerance)
         self.descending = horizontal < limit
         goal = mouth.copy()
         goal[:, 2] += np.where(self.descending, -SOCKET_DEPTH - self.preload, self.hover)
+        goal -= self.cmd_rot @ self.tip_offset  # the nominal TCP that puts the real tip there
         d_pos = clip_norm(goal - self.cmd_pos, self.max_step[0])
         d_rot = clip_norm(matrix_to_rotvec(self.target_rot @ self.cmd_rot.transpose(0, 2, 1)), self.max_step[1])
         self.cmd_pos += d_pos
         self.cmd_rot = rotvec_to_matrix(d_rot) @ self.cmd_rot
-        turn = self.descending & (tcp[:, 2] < mouth[:, 2] - 1e-3)
+        turn = self.descending & (tip[:, 2] < mouth[:, 2] - 1e-3)
         scale = np.array([self.action_scale] * 6 + [1.0])
         actions = np.concatenate([d_pos, d_rot, np.where(turn, -1.0, 1.0)[:, None]], axis=1) / scale
         return np.clip(actions, -1.0, 1.0).astype(np.float32)
 
 
-def run(env, steps: int, action_noise: float = 0.0, seed: int = 0) -> np.ndarray:
-    """Run the scripted controller for ``steps`` env steps from a reset, with Gaussian noise of std
-    ``action_noise`` on its actions (normalised units); the final progress per world."""
-    controller = ScriptedScrewdriver(action_scale=env.get_attr("action_scale")[0])
+def run(env, steps: int, action_noise: float = 0.0, seed: int = 0, bend: MountMisalignment | None = None) -> np.ndarray:
+    """Run the scripted controller (told the tool's ``bend``, if given) for ``steps`` env steps from a
+    reset, with Gaussian noise of std ``action_noise`` on its actions (normalised units); the final
+    progress per world."""
+    controller = ScriptedScrewdriver(action_scale=env.get_attr("action_scale")[0], bend=bend)
     rng = np.random.default_rng(seed)
     obs = env.reset()
     controller.reset(obs)
@@ -144,11 +158,13 @@ def main(argv: Sequence[str] | None = None) -> dict[str, np.ndarray]:
     args = parser.parse_args(argv)
     options = {k: v for k, v in (("decimation", args.decimation), ("action_scale", args.action_scale)) if v is not None}
     results = {}
-    for degradation in (None, "tool_misalignment"):
+    bend = get_task_class("Screwdriving-v0").degradations["tool_misalignment"]
+    for name, degradation, known in (("nominal", None, None), ("tool_misalignment", "tool_misalignment", None),
+                                     ("told the bend", "tool_misalignment", bend)):
         env = make_vec_env("Screwdriving-v0", num_envs=args.worlds, device=args.device, degradation=degradation,
                            randomize=not args.no_randomize, seed=args.seed, **options)
         steps = round(args.seconds / env.control_dt)
-        results[degradation or "nominal"] = run(env, steps, args.action_noise, args.seed)
+        results[name] = run(env, steps, args.action_noise, args.seed, known)
         env.close()
     print(f"scripted screwdriver, {args.worlds} worlds, {args.seconds:g} s, {options or 'task defaults'}, "
           f"action noise {args.action_noise:g}: final progress (1 = seated)")

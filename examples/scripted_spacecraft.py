@@ -7,6 +7,10 @@ through the pairs that give a pure torque about one axis (e.g. 1 and 4 for +x). 
 failed, five of these pairs have lost a thruster: the survivor gives a force with a torque (or a
 torque with a force), the two loops fight, and the craft falls behind the target.
 
+Told which thrusters failed (``failed=(0, 1, 2)``, the failure-aware reference), it asks the
+working thrusters for the wrench the pairs would have given: the commands in [0, 1] whose body
+wrench is nearest it in least squares.
+
     python examples/scripted_spacecraft.py --worlds 16
 """
 
@@ -19,6 +23,7 @@ import numpy as np
 from cli import non_negative_int, positive_int
 
 from newton_tasks import make_vec_env
+from newton_tasks.robots import spacecraft
 
 V_BODY = slice(18, 21)
 """``state`` layout: previous action (12), rot6d (6), body-frame linear velocity (3), ..."""
@@ -33,6 +38,21 @@ FORCE_PAIRS = {(0, 1): (6, 9), (0, -1): (0, 3), (1, 1): (4, 10), (1, -1): (1, 7)
 TORQUE_PAIRS = {(0, 1): ((1, 4), (8, 11)), (0, -1): ((2, 5), (7, 10)), (1, 1): ((2, 8), (3, 9)),
                 (1, -1): ((0, 6), (5, 11)), (2, 1): ((0, 9), (4, 7)), (2, -1): ((1, 10), (3, 6))}
 """(body axis, direction) -> thruster pairs whose forces cancel and whose torques add about it."""
+THRUSTER_WRENCHES = np.concatenate([-spacecraft.THRUSTER_EXHAUSTS,
+                                    np.cross(spacecraft.THRUSTER_POSITIONS, -spacecraft.THRUSTER_EXHAUSTS)], axis=1).T
+"""(6, 12) body-frame force [N] and torque [N m] about the cube's centre per unit command, in thrust units."""
+ALLOCATION_ITERATIONS = 200
+
+
+def allocate(wrench: np.ndarray, working: np.ndarray) -> np.ndarray:
+    """Commands in [0, 1] (N, 12), zero on failed thrusters, whose wrench is nearest ``wrench`` (N, 6) in
+    least squares: projected gradient descent, vectorised over worlds (the problem is 6 x 12 and convex)."""
+    matrix = THRUSTER_WRENCHES * working[None, :]
+    step = 1.0 / np.linalg.norm(matrix, 2) ** 2
+    commands = np.zeros((len(wrench), matrix.shape[1]))
+    for _ in range(ALLOCATION_ITERATIONS):
+        commands = np.clip(commands - step * (commands @ matrix.T - wrench) @ matrix, 0.0, 1.0) * working
+    return commands
 
 
 def rot6d_to_matrix(r6: np.ndarray) -> np.ndarray:
@@ -58,17 +78,23 @@ class ScriptedSpacecraft:
         kd: thrust command per m/s of body-frame velocity.
         k_attitude: torque command per radian of rotation to the target's orientation.
         k_rate: torque command per rad/s of body angular velocity.
+        failed: thrusters known to have failed; the pairs' wrench is then re-allocated to the others.
 
     The default gains were chosen on the 16 worlds of seed 0 of the pose-tracking task
     (``track_attitude=True, target_step=(0.02, 0.08)``) and score 0.89-0.90 on those of seeds 1 and 2
     (``docs/tasks/orbital_navigation.md``).
     """
 
-    def __init__(self, kp: float = 8.0, kd: float = 4.0, k_attitude: float = 3.0, k_rate: float = 1.0):
+    def __init__(self, kp: float = 8.0, kd: float = 4.0, k_attitude: float = 3.0, k_rate: float = 1.0,
+                 failed: Sequence[int] = ()):
         self.kp = kp
         self.kd = kd
         self.k_attitude = k_attitude
         self.k_rate = k_rate
+        if not set(failed) <= set(range(spacecraft.NUM_THRUSTERS)):
+            raise ValueError(f"failed thrusters must be in 0-{spacecraft.NUM_THRUSTERS - 1}, got {tuple(failed)}")
+        self.working = np.ones(spacecraft.NUM_THRUSTERS)
+        self.working[list(failed)] = 0.0
 
     def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         state = obs["state"].astype(np.float64)
@@ -82,6 +108,8 @@ class ScriptedSpacecraft:
             for pair in pairs:
                 commands[:, pair] = np.maximum(commands[:, pair],
                                                np.clip(sign * torque[:, axis], 0.0, 1.0)[:, None])
+        if not self.working.all():
+            commands = allocate(commands @ THRUSTER_WRENCHES.T, self.working)
         return np.where(commands > 0.0, commands, -1.0).astype(np.float32)
 
 

@@ -1,19 +1,24 @@
-"""Reference scores of the three Newton tasks: zero action, uniform random action, and the scripted
-controller on the nominal and on the degraded robot.
+"""Reference scores of the three Newton tasks: zero action, uniform random action, the scripted
+controller on the nominal and on the degraded robot, and the failure-aware reference on the
+degraded robot.
 
     python examples/task_baselines.py                      # 16 worlds, about 5 minutes on one CPU core
-    python examples/task_baselines.py --worlds 4 --traversal-seconds 30   # a quick look
+    python examples/task_baselines.py --worlds 4           # a quick look
 
 Every score is the mean episode progress as ``sb3_dreamer.evaluation.evaluate_progress`` scores it
 (``info["episode"]["progress"]``: the mean of per-step progress for orbital navigation, the final
-value for traversal and screwdriving), over ``--worlds`` randomised worlds x one episode each. The
-four policies of a task run on the same worlds: each gets a fresh env with the same seed, so the same
-physics draws and start states (the degraded run adds the task's failure). Episodes are the tasks'
-own (30 s orbital, 15 s screwdriving) except traversal, cut to ``--traversal-seconds`` (60 s by
-default, from 120 s) to keep the run short. The last lines printed are one per task:
-``<task id> zero <z> random <r> scripted <s> degraded <d>``; ``--out`` gets the same table in Markdown.
-``--returns`` prints full-episode returns of zero, random and scripted action instead (traversal
-episodes uncut): how much the reward itself pays for doing the task.
+value for traversal and screwdriving), over ``--worlds`` randomised worlds x one episode each, in
+the examples' envs (``examples/tasks.TASK_OPTIONS``, as the agents see them; ``--option`` overrides
+one). The five policies of a task run on the same worlds: each gets a fresh env with the same
+seed, so the same physics draws and start states (the degraded runs add the task's failure).
+
+The failure-aware reference is told the failure: the spacecraft re-allocates its wrench to the
+nine working thrusters, the screwdriver places the bent tool's real tip, and the rover is SB3 PPO
+trained on the broken rover (``AWARE_POLICIES``), where no controller of ours knows the seized
+wheel. The last lines printed are one per task: ``<task id> zero <z> random <r> scripted <s>
+degraded <d> aware <a>``; ``--out`` gets the same table in Markdown. ``--returns`` prints
+full-episode returns of zero, random and scripted action instead: how much the reward itself pays
+for doing the task.
 """
 
 from __future__ import annotations
@@ -26,16 +31,21 @@ from typing import Any
 
 import numpy as np
 import torch
-from cli import non_negative_float, non_negative_int, positive_float, positive_int, task_option
+from cli import non_negative_float, non_negative_int, positive_int, task_option
 from scripted_rover import ScriptedRover
 from scripted_screwdriver import ScriptedScrewdriver
 from scripted_spacecraft import ScriptedSpacecraft
+from stable_baselines3 import PPO
+from tasks import TASK_OPTIONS
 
 from newton_tasks import get_task_class, make_vec_env
 from sb3_dreamer.dreamer import Demonstrator
 from sb3_dreamer.evaluation import evaluate_progress
 
-POLICIES = ("zero", "random", "scripted", "degraded")
+POLICIES = ("zero", "random", "scripted", "degraded", "aware")
+AWARE_POLICIES = {"PlanetaryTraversal-v0": Path(__file__).parent / "checkpoints" / "references"
+                  / "PlanetaryTraversal-v0_ppo_broken.zip"}
+"""Failure-aware references that are trained policies (SB3 PPO on the broken robot, ``ppo_baseline.py``)."""
 
 
 class Policy:
@@ -64,12 +74,30 @@ def random_policy(action_dim: int, seed: int) -> Policy:
     return Policy(lambda obs: rng.uniform(-1, 1, (len(next(iter(obs.values()))), action_dim)).astype(np.float32))
 
 
-def scripted_policy(task_id: str) -> Policy:
+def scripted_policy(task_id: str, options: dict[str, Any] | None = None) -> Policy:
+    """The task's scripted controller for envs made with ``options`` (the screwdriver reads their
+    ``action_scale``), unaware of any failure."""
     if task_id == "OrbitalNavigation-v0":
         return Policy(ScriptedSpacecraft())
     if task_id == "PlanetaryTraversal-v0":
         return Policy(ScriptedRover())
-    controller = ScriptedScrewdriver()
+    controller = screwdriver(options)
+    return Policy(controller, on_reset=controller.reset)
+
+
+def screwdriver(options: dict[str, Any] | None, **kwargs: Any) -> ScriptedScrewdriver:
+    scale = (options or {}).get("action_scale")
+    return ScriptedScrewdriver(**kwargs) if scale is None else ScriptedScrewdriver(action_scale=scale, **kwargs)
+
+
+def aware_policy(task_id: str, options: dict[str, Any] | None = None) -> Policy | PPO:
+    """The failure-aware reference of ``task_id``: told the task's failure (``TASKS``), or trained on it."""
+    if task_id in AWARE_POLICIES:
+        return PPO.load(AWARE_POLICIES[task_id], device="cpu")
+    failure = get_task_class(task_id).degradations[TASKS[task_id]["degradation"]]
+    if task_id == "OrbitalNavigation-v0":
+        return Policy(ScriptedSpacecraft(failed=failure.actuators))
+    controller = screwdriver(options, bend=failure)
     return Policy(controller, on_reset=controller.reset)
 
 
@@ -94,25 +122,24 @@ def demonstrator(task_id: str, options: dict[str, Any] | None = None) -> Demonst
     if task_id != "Screwdriving-v0":
         controller = scripted_policy(task_id).act
         return lambda obs, episode_starts: controller(obs)
-    scale = (options or {}).get("action_scale")
-    screwdriver = ScriptedScrewdriver() if scale is None else ScriptedScrewdriver(action_scale=scale)
+    arm = screwdriver(options)
 
     def act(obs: dict[str, np.ndarray], episode_starts: np.ndarray) -> np.ndarray:
         if episode_starts.all():
-            screwdriver.reset(obs)
+            arm.reset(obs)
         elif episode_starts.any():
-            screwdriver.reset(obs, episode_starts)
-        return screwdriver(obs)
+            arm.reset(obs, episode_starts)
+        return arm(obs)
 
     return act
 
 
 TASKS: dict[str, dict[str, Any]] = {
     "OrbitalNavigation-v0": {"degradation": "thruster_failure"},
-    "PlanetaryTraversal-v0": {"degradation": "wheel_failure", "overrides": {"proprio": "joints"}},
+    "PlanetaryTraversal-v0": {"degradation": "wheel_failure"},
     "Screwdriving-v0": {"degradation": "tool_misalignment"},
 }
-"""Each task's failure and env options (the scripted rover reads its steering angles, ``proprio="joints"``)."""
+"""Each task's failure (the examples' task options give the scripted rover its steering angles)."""
 
 
 def score(task_id: str, policy: Policy, degradation: str | None, worlds: int, seed: int,
@@ -139,36 +166,39 @@ def episode_returns(task_id: str, policy: Policy, worlds: int, seed: int, overri
 
 def reference_scores(task_id: str, worlds: int, seed: int, names: tuple[str, ...] = POLICIES,
                      episode_steps: int | None = None, options: dict[str, Any] | None = None) -> dict[str, float]:
-    """Mean episode progress of each policy in ``names`` on the same ``worlds`` seeded worlds;
-    ``episode_steps`` shortens the task's episodes and ``options`` override task options."""
-    spec = TASKS[task_id]
-    overrides = {**spec.get("overrides", {}), **(options or {})}
+    """Mean episode progress of each policy in ``names`` on the same ``worlds`` seeded worlds of the
+    examples' envs; ``episode_steps`` shortens the task's episodes and ``options`` override task options."""
+    failure = TASKS[task_id]["degradation"]
+    overrides = {**TASK_OPTIONS.get(task_id, {}), **(options or {})}
     if episode_steps is not None:
         overrides["episode_steps"] = episode_steps
     action_dim = get_task_class(task_id).action_dim
-    policies = {"zero": (zero_policy(action_dim), None), "random": (random_policy(action_dim, seed), None),
-                "scripted": (scripted_policy(task_id), None),
-                "degraded": (scripted_policy(task_id), spec["degradation"])}
-    return {name: score(task_id, *policies[name], worlds, seed, overrides) for name in names}
+    policies = {"zero": lambda: (zero_policy(action_dim), None),
+                "random": lambda: (random_policy(action_dim, seed), None),
+                "scripted": lambda: (scripted_policy(task_id, overrides), None),
+                "degraded": lambda: (scripted_policy(task_id, overrides), failure),
+                "aware": lambda: (aware_policy(task_id, overrides), failure)}
+    return {name: score(task_id, *policies[name](), worlds, seed, overrides) for name in names}
 
 
 def reference_returns(task_id: str, worlds: int, seed: int, noise: tuple[float, ...] = ()) -> dict[str, np.ndarray]:
     """Full-episode returns of the zero, random and scripted policies on the same seeded worlds:
     what the reward, rather than progress, makes of each; ``noise`` adds the scripted controller
     with Gaussian noise of each std on its actions."""
-    spec = TASKS[task_id]
     action_dim = get_task_class(task_id).action_dim
+    options = dict(TASK_OPTIONS.get(task_id, {}))
     policies = {"zero": zero_policy(action_dim), "random": random_policy(action_dim, seed),
-                "scripted": scripted_policy(task_id)}
-    policies.update({f"scripted+{std:g}": noisy_policy(scripted_policy(task_id), std, seed) for std in noise})
-    return {name: episode_returns(task_id, policy, worlds, seed, dict(spec.get("overrides", {})))
-            for name, policy in policies.items()}
+                "scripted": scripted_policy(task_id, options)}
+    policies.update({f"scripted+{std:g}": noisy_policy(scripted_policy(task_id, options), std, seed)
+                     for std in noise})
+    return {name: episode_returns(task_id, policy, worlds, seed, options) for name, policy in policies.items()}
 
 
-def markdown(results: dict[str, dict[str, float]], worlds: int, traversal_seconds: float) -> str:
-    lines = [f"Mean episode progress, {worlds} randomised worlds x one episode, same worlds per row "
-             f"(`python examples/task_baselines.py`; traversal episodes {traversal_seconds:g} s).", "",
-             "| task | zero action | random action | scripted, nominal | scripted, degraded |", "|---|---|---|---|---|"]
+def markdown(results: dict[str, dict[str, float]], worlds: int) -> str:
+    lines = [(f"Mean episode progress, {worlds} randomised worlds x one episode, same worlds per row "
+              "(`python examples/task_baselines.py`)."), "",
+             "| task | zero action | random action | scripted, nominal | scripted, degraded | failure-aware, degraded |",
+             "|---|---|---|---|---|---|"]
     for task_id, row in results.items():
         lines.append(f"| `{task_id}` | " + " | ".join(f"{row[p]:.3f}" for p in POLICIES) + " |")
     return "\n".join(lines) + "\n"
@@ -178,7 +208,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--worlds", type=positive_int, default=16)
     parser.add_argument("--seed", type=non_negative_int, default=0)
-    parser.add_argument("--traversal-seconds", type=positive_float, default=60.0)
+    parser.add_argument("--episode-steps", type=positive_int, default=None,
+                        help="cut every task's episodes to this many steps (default: the examples' episodes)")
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
     parser.add_argument("--out", type=Path, default=None, help="write the table as Markdown here")
     parser.add_argument("--threads", type=positive_int, default=1)
@@ -198,12 +229,11 @@ def main() -> None:
     results: dict[str, dict[str, float]] = {}
     for task_id in args.tasks:
         start = time.perf_counter()
-        episode_steps = round(args.traversal_seconds / 0.04) if task_id == "PlanetaryTraversal-v0" else None
-        results[task_id] = reference_scores(task_id, args.worlds, args.seed, episode_steps=episode_steps,
+        results[task_id] = reference_scores(task_id, args.worlds, args.seed, episode_steps=args.episode_steps,
                                             options=dict(args.option))
         print(f"{task_id}: {time.perf_counter() - start:.0f} s", flush=True)
     if args.out is not None:
-        args.out.write_text(markdown(results, args.worlds, args.traversal_seconds))
+        args.out.write_text(markdown(results, args.worlds))
     for task_id, row in results.items():
         print(f"{task_id} " + " ".join(f"{name} {row[name]:.3f}" for name in POLICIES))
 

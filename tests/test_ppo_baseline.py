@@ -64,5 +64,5 @@ def test_task_baselines_pass_their_options_to_every_env(monkeypatch):
     scores = task_baselines.reference_scores("PlanetaryTraversal-v0", 2, 0, names=("scripted", "degraded"),
                                              episode_steps=50, options={"seized_steer_angle": None})
     assert scores == {"scripted": 0.5, "degraded": 0.5}
-    expected = {"proprio": "joints", "seized_steer_angle": None, "episode_steps": 50}
+    expected = {"decimation": 8, "episode_steps": 50, "proprio": "joints", "seized_steer_angle": None}
     assert seen == [(None, expected), ("wheel_failure", expected)]

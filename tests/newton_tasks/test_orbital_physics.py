@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from newton_tasks import make_vec_env
+from tests.example_scripts import load_example
 
 # TASKS.md section 2, written out independently of newton_tasks.robots.spacecraft
 CORNERS = {0: (0.15, 0.15, 0.15), 3: (0.15, -0.15, -0.15), 6: (-0.15, 0.15, -0.15), 9: (-0.15, -0.15, 0.15)}
@@ -226,10 +227,12 @@ def test_task_baselines_prints_one_line_per_task(monkeypatch, capsys, tmp_path):
                                      "--out", str(tmp_path / "table.md")])
     task_baselines.main()
     last = capsys.readouterr().out.strip().splitlines()[-1]
-    match = re.fullmatch(r"OrbitalNavigation-v0 zero (\S+) random (\S+) scripted (\S+) degraded (\S+)", last)
+    match = re.fullmatch(r"OrbitalNavigation-v0 zero (\S+) random (\S+) scripted (\S+) degraded (\S+) aware (\S+)",
+                         last)
     assert match, last
-    zero, random, scripted, degraded = map(float, match.groups())
+    zero, random, scripted, degraded, aware = map(float, match.groups())
     assert scripted > 0.9 and scripted > max(zero, random) + 0.5 and degraded < scripted - 0.2
+    assert aware > degraded + 0.2, "told the failure, the spacecraft re-allocates thrust to the working nine"
     assert "| `OrbitalNavigation-v0` |" in (tmp_path / "table.md").read_text()
 
 
@@ -254,3 +257,22 @@ def test_tracking_the_attitude_scales_progress_by_the_attitude_precision():
         env.close()
     np.testing.assert_allclose(progress[True], progress[False] * np.exp(-angles**2 / (2 * 0.5**2)), atol=1e-4)
     assert (progress[True] < progress[False] - 0.05).mean() > 0.5  # random start attitudes cost progress
+
+
+def test_thrust_allocation_reproduces_a_reachable_wrench_without_the_failed_thrusters():
+    """``scripted_spacecraft.allocate``: a wrench made by the nine working thrusters is found again,
+    with the failed three at zero and every command in [0, 1]."""
+    spacecraft = load_example("scripted_spacecraft")
+    working = np.ones(12)
+    working[[0, 1, 2]] = 0.0
+    commands = np.random.default_rng(0).uniform(0.0, 1.0, (64, 12)) * working
+    wrench = commands @ spacecraft.THRUSTER_WRENCHES.T
+    found = spacecraft.allocate(wrench, working)
+    assert np.all(found[:, :3] == 0.0) and found.min() >= 0.0 and found.max() <= 1.0
+    np.testing.assert_allclose(found @ spacecraft.THRUSTER_WRENCHES.T, wrench, atol=0.02)
+
+
+def test_a_spacecraft_told_of_bad_thrusters_refuses_unknown_ones():
+    spacecraft = load_example("scripted_spacecraft")
+    with pytest.raises(ValueError, match=r"failed thrusters must be in 0-11, got \(12,\)"):
+        spacecraft.ScriptedSpacecraft(failed=(12,))

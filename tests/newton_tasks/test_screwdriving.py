@@ -185,11 +185,13 @@ def test_scripted_controller_seats_the_bolt_on_the_nominal_arm(random_env):
     assert np.all(progress >= 0.9), progress
 
 
-def test_scripted_controller_fails_with_the_bent_tool():
+def test_scripted_controller_fails_with_the_bent_tool_and_seats_the_bolt_when_told_the_bend():
     env = make_vec_env(TASK, num_envs=4, device="cpu", seed=3, degradation="tool_misalignment")
-    progress = scripted.run(env, steps=300)
+    unaware = scripted.run(env, steps=300)
+    aware = scripted.run(env, steps=300, bend=env.task.degradations["tool_misalignment"])
     env.close()
-    assert np.all(progress < 0.05), progress
+    assert np.all(unaware < 0.05), unaware
+    assert np.all(aware >= 0.9), aware
 
 
 @pytest.fixture(scope="module")
