@@ -78,7 +78,8 @@ def main(argv: list[str] | None = None) -> None:
                         help="pre-trained agent (default: the shipped one, examples/checkpoints/<task>.zip)")
     parser.add_argument("--mode", choices=MODES, default="reward-free")
     parser.add_argument("--minutes", type=positive_float, help="interaction time (default: the preset's)")
-    parser.add_argument("--freeze", help="FreezePolicy preset (default: the preset's for reward-free, all for privileged)")
+    parser.add_argument("--freeze",
+                        help="FreezePolicy preset (default: the preset's for reward-free, all for privileged)")
     parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--policy-anchor", type=non_negative_float, default=0.0,
                         help="weight of the KL from the pre-trained actor on imagined states (default 0: none)")

@@ -132,7 +132,8 @@ def agent_benchmark(args: argparse.Namespace) -> None:
     seconds = (time.perf_counter() - start) / args.updates
     world, behaviour = _time_split(model, max(3, args.updates // 10))
     params = sum(p.numel() for p in model.policy.parameters())
-    hardware = torch.cuda.get_device_name(device) if device.type == "cuda" else f"{platform.processor() or 'cpu'} ({torch.get_num_threads()} threads)"
+    cpu = f"{platform.processor() or 'cpu'} ({torch.get_num_threads()} threads)"
+    hardware = torch.cuda.get_device_name(device) if device.type == "cuda" else cpu
     mode = "cuda-graph" if model._updater.cuda_graph else "eager"
     mode += "+bf16" if model._updater.amp else "+fp32"
     mode += "+compile" if model._updater.compile else ""
@@ -154,7 +155,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--obs-dim", type=positive_int, default=24)
     parser.add_argument("--action-dim", type=positive_int, default=6)
     parser.add_argument("--updates", type=positive_int, default=50)
-    parser.add_argument("--warmup", type=non_negative_int, default=5, help="updates before timing (graph capture included)")
+    parser.add_argument("--warmup", type=non_negative_int, default=5,
+                        help="updates before timing (graph capture included)")
     parser.add_argument("--no-cuda-graph", action="store_true")
     parser.add_argument("--no-amp", action="store_true")
     parser.add_argument("--compile", action=argparse.BooleanOptionalAction, default=None,

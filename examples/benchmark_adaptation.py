@@ -103,7 +103,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
             r = measure(task, preset, args.method, args.updates, args.device, args.compile)
             rows.append(r)
             print(f"{task:<22}{r['hz']:>4.0f} {preset:<7}{r['batch']:>3}x{r['length']:<2} {r['ratio']:>6.0f} "
-                  f"{str(r['compile']):>8}{r['updates']:>8}{r['updates_per_s']:>10.2f}{r['steps_per_s']:>12.3f}"
+                  f"{r['compile']!s:>8}{r['updates']:>8}{r['updates_per_s']:>10.2f}{r['steps_per_s']:>12.3f}"
                   f"{r['real_time']:>12.4f}{r['needed']:>17.0f}", flush=True)
     print(f"method {args.method}, device {rows[0]['device']}, torch {torch.__version__}, "
           f"{torch.get_num_threads()} threads, load average " + " ".join(f"{x:.2f}" for x in os.getloadavg()))

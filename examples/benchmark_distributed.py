@@ -132,7 +132,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--batch-length", type=positive_int, default=64)
     parser.add_argument("--train-ratio", type=positive_float, default=32.0)
     parser.add_argument("--updates", type=positive_int, default=100, help="timed model.train updates")
-    parser.add_argument("--env-steps", type=positive_int, default=100, help="timed learn iterations (steps of every world)")
+    parser.add_argument("--env-steps", type=positive_int, default=100,
+                        help="timed learn iterations (steps of every world)")
     parser.add_argument("--no-cuda-graph", action="store_true")
     parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--json", help="also write the rows to this JSON file")

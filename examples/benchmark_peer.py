@@ -40,10 +40,10 @@ import torch
 from cli import non_negative_int, positive_int
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from benchmark import _fill_replay, _ShapeEnv, _sync  # noqa: E402
+from benchmark import _fill_replay, _ShapeEnv, _sync
 
-from sb3_dreamer import DreamerV3  # noqa: E402
-from sb3_dreamer.presets import SIZES, ModelSize  # noqa: E402
+from sb3_dreamer import DreamerV3
+from sb3_dreamer.presets import SIZES, ModelSize
 
 #: Files whose presence marks a NM512/r2dreamer source tree.
 PEER_FILES = ("dreamer.py", "rssm.py", "tools.py", "configs/configs.yaml", "configs/model/_base_.yaml",
@@ -132,7 +132,7 @@ def build_peer(root: Path, size: ModelSize, args: argparse.Namespace) -> Callabl
     """One update of the peer's agent, as a callable; imports the peer from ``root``."""
     sys.path.insert(0, str(root))
     try:
-        import torch.utils.tensorboard  # noqa: F401  (the peer's tools.py imports it, for logging only)
+        import torch.utils.tensorboard
     except ImportError:
         sys.modules["torch.utils.tensorboard"] = types.SimpleNamespace(SummaryWriter=None)
     import dreamer as peer_dreamer
@@ -196,16 +196,19 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--batch-size", type=positive_int, default=16)
     parser.add_argument("--batch-length", type=positive_int, default=64)
-    parser.add_argument("--imag-last", type=non_negative_int, default=0, help="ours imagines from the last K states (0: all)")
+    parser.add_argument("--imag-last", type=non_negative_int, default=0,
+                        help="ours imagines from the last K states (0: all)")
     parser.add_argument("--obs-dim", type=positive_int, default=39)
     parser.add_argument("--action-dim", type=positive_int, default=12)
     parser.add_argument("--compile", action=argparse.BooleanOptionalAction, default=False,
                         help="torch.compile both updates (the peer's whole gradient step: minutes on a CPU)")
     parser.add_argument("--no-cuda-graph", action="store_true", help="ours without its CUDA graph")
     parser.add_argument("--threads", type=positive_int, default=None, help="torch intra-op threads (CPU)")
-    parser.add_argument("--warmup", type=non_negative_int, default=None, help="updates of each before timing (cpu 2, cuda 10)")
+    parser.add_argument("--warmup", type=non_negative_int, default=None,
+                        help="updates of each before timing (cpu 2, cuda 10)")
     parser.add_argument("--rounds", type=positive_int, default=5)
-    parser.add_argument("--updates", type=positive_int, default=None, help="timed updates per round and agent (cpu 3, cuda 20)")
+    parser.add_argument("--updates", type=positive_int, default=None,
+                        help="timed updates per round and agent (cpu 3, cuda 20)")
     parser.add_argument("--json", default=None, help="append the result as one JSON line to this file")
     args = parser.parse_args(argv)
     try:

@@ -27,7 +27,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="OrbitalNavigation-v0", help="registered task id")
     parser.add_argument("--device", default=None, help="cpu, cuda, cuda:1 (default: cuda when available)")
-    parser.add_argument("--worlds", type=positive_int, nargs="+", default=[1, 64, 512, 4096], help="world counts to time")
+    parser.add_argument("--worlds", type=positive_int, nargs="+", default=[1, 64, 512, 4096],
+                        help="world counts to time")
     parser.add_argument("--seconds", type=positive_float, default=3.0, help="time budget per path and world count")
     parser.add_argument("--numpy-max-worlds", type=non_negative_int, default=4096,
                         help="skip the numpy path above this many worlds (its per-world infos dominate)")

@@ -175,13 +175,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--checkpoint-replay", action="store_true",
                         help="include the replay in checkpoints (one device only), so a resumed run keeps its data")
     parser.add_argument("--run-dir", type=pathlib.Path, help="checkpoint folder (default: <out>_run beside --out)")
-    parser.add_argument("--resume", action="store_true", help="continue from the newest complete checkpoint in --run-dir")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue from the newest complete checkpoint in --run-dir")
     parser.add_argument("--init", type=pathlib.Path, help="start from this saved model (.zip) instead of a new one")
     parser.add_argument("--eval-every", type=non_negative_int, default=0, metavar="N",
                         help="score the deterministic policy every N env steps into <run-dir>/curve.csv; 0: never")
     parser.add_argument("--eval-worlds", type=positive_int, default=16, help="evaluation worlds, one episode each")
     parser.add_argument("--option", type=task_option, action="append", default=[], metavar="KEY=VALUE",
-                        help="override a task option for training and evaluation (repeatable; part of the run's settings)")
+                        help="override a task option for training and evaluation "
+                             "(repeatable; part of the run's settings)")
     args = parser.parse_args(argv)
     if args.run_dir is None:
         args.run_dir = args.out.parent / f"{args.out.stem}_run"

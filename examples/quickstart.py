@@ -63,7 +63,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--checkpoint", type=pathlib.Path,
                         help="pre-trained agent (default: the shipped one, examples/checkpoints/<task>.zip)")
     parser.add_argument("--from-scratch", action="store_true", help="pre-train instead of loading a checkpoint")
-    parser.add_argument("--minutes", type=positive_float, help="interaction time after the failure (default: QUICK_MINUTES)")
+    parser.add_argument("--minutes", type=positive_float,
+                        help="interaction time after the failure (default: QUICK_MINUTES)")
     parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--episodes", type=positive_int, default=10, help="evaluation episodes per score")
     parser.add_argument("--device", default="auto", help="torch device of the agent: auto, cpu, cuda")

@@ -100,7 +100,8 @@ def write(frames: Sequence[np.ndarray], path: pathlib.Path, fps: float, colors: 
             import imageio.v2 as imageio
             import imageio_ffmpeg  # noqa: F401
         except ImportError as error:
-            raise ImportError("MP4 output needs imageio and imageio-ffmpeg: pip install imageio imageio-ffmpeg") from error
+            raise ImportError("MP4 output needs imageio and imageio-ffmpeg: "
+                              "pip install imageio imageio-ffmpeg") from error
         pad = ((0, -frames[0].shape[0] % 16), (0, -frames[0].shape[1] % 16), (0, 0))  # codecs' macro blocks
         imageio.mimwrite(path, [np.pad(f, pad) for f in frames], fps=fps, macro_block_size=16)
     else:
@@ -119,7 +120,8 @@ def main(argv: Sequence[str] | None = None) -> list[pathlib.Path]:
     parser.add_argument("--width", type=positive_int, default=160)
     parser.add_argument("--height", type=positive_int, default=120)
     parser.add_argument("--seed", type=non_negative_int, default=0)
-    parser.add_argument("--worlds", type=positive_int, default=1, help="worlds per env (the failure hurts some more than others)")
+    parser.add_argument("--worlds", type=positive_int, default=1,
+                        help="worlds per env (the failure hurts some more than others)")
     parser.add_argument("--world", type=non_negative_int, default=0, help="the world shown")
     parser.add_argument("--device", default="cpu", help="simulation device")
     parser.add_argument("--format", nargs="+", choices=("gif", "mp4"), default=["gif"])

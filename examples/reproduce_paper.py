@@ -250,7 +250,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--checkpoints", type=pathlib.Path,
                         help="folder of <task>.zip pre-trained agents; missing ones are pre-trained and saved "
                              "there (default: the shipped folder for quick and cpu, ./checkpoints for paper)")
-    parser.add_argument("--episodes", type=positive_int, default=10, help="deterministic episodes of each end-of-window score")
+    parser.add_argument("--episodes", type=positive_int, default=10,
+                        help="deterministic episodes of each end-of-window score")
     parser.add_argument("--device", default="auto", help="torch device of the agents: auto, cpu, cuda")
     parser.add_argument("--out", type=pathlib.Path, help="output folder (default: reproduce_<preset>)")
     parser.add_argument("--report", action="store_true",

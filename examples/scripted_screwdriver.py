@@ -152,9 +152,12 @@ def main(argv: Sequence[str] | None = None) -> dict[str, np.ndarray]:
     parser.add_argument("--device", default=None)
     parser.add_argument("--no-randomize", action="store_true", help="nominal physics instead of domain randomisation")
     parser.add_argument("--seed", type=non_negative_int, default=0)
-    parser.add_argument("--decimation", type=positive_int, help="physics steps per control step (default: the task's 10, 50 Hz)")
-    parser.add_argument("--action-scale", type=positive_float, help="metres and radians per unit action (default: the task's)")
-    parser.add_argument("--action-noise", type=non_negative_float, default=0.0, help="std of Gaussian noise on the actions")
+    parser.add_argument("--decimation", type=positive_int,
+                        help="physics steps per control step (default: the task's 10, 50 Hz)")
+    parser.add_argument("--action-scale", type=positive_float,
+                        help="metres and radians per unit action (default: the task's)")
+    parser.add_argument("--action-noise", type=non_negative_float, default=0.0,
+                        help="std of Gaussian noise on the actions")
     args = parser.parse_args(argv)
     options = {k: v for k, v in (("decimation", args.decimation), ("action_scale", args.action_scale)) if v is not None}
     results = {}

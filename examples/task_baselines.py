@@ -197,7 +197,8 @@ def reference_returns(task_id: str, worlds: int, seed: int, noise: tuple[float, 
 def markdown(results: dict[str, dict[str, float]], worlds: int) -> str:
     lines = [(f"Mean episode progress, {worlds} randomised worlds x one episode, same worlds per row "
               "(`python examples/task_baselines.py`)."), "",
-             "| task | zero action | random action | scripted, nominal | scripted, degraded | failure-aware, degraded |",
+             "| task | zero action | random action | scripted, nominal | scripted, degraded "
+             "| failure-aware, degraded |",
              "|---|---|---|---|---|---|"]
     for task_id, row in results.items():
         lines.append(f"| `{task_id}` | " + " | ".join(f"{row[p]:.3f}" for p in POLICIES) + " |")

@@ -19,10 +19,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import newton
 import numpy as np
 import warp as wp
-
-import newton
 
 FEATURES = ("rough", "slope", "steps", "obstacles", "rocks", "pits", "waves")
 """Tile feature kinds."""
@@ -107,7 +106,7 @@ class Course:
         )
 
 
-def _tile_features(cfg: TerrainConfig, rng: np.random.Generator) -> dict[str, Callable[..., np.ndarray]]:
+def _tile_features(cfg: TerrainConfig, rng: np.random.Generator) -> dict[str, Callable[..., np.ndarray]]:  # noqa: C901
     """Height functions ``f(u, v, difficulty)`` of each feature kind over tile-local coordinates (u, v)
     in [-tile/2, tile/2]; ``difficulty`` in [0, 1] moves each range from its low to its high end."""
     half = cfg.tile / 2

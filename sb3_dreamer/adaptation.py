@@ -55,7 +55,7 @@ class FreezePolicy:
             raise ValueError(f"unknown world-model losses {bad}; known: {list(WORLD_MODEL_LOSSES)}")
 
     @classmethod
-    def preset(cls, name: str) -> "FreezePolicy":
+    def preset(cls, name: str) -> FreezePolicy:
         """``"dynamics"`` (the paper), ``"anchored"``, ``"dynamics+continue"``, ``"all"`` or ``"none"``.
 
         ``"anchored"`` (ours) trains the paper's parts on the KL plus the reconstruction loss
@@ -68,7 +68,7 @@ class FreezePolicy:
         presets = {
             "dynamics": cls(dynamics, KL_LOSSES),
             "anchored": cls(dynamics, {**KL_LOSSES, "rec": 1.0}),
-            "dynamics+continue": cls(dynamics + ("continue_head",), {**KL_LOSSES, "con": 1.0}),
+            "dynamics+continue": cls((*dynamics, "continue_head"), {**KL_LOSSES, "con": 1.0}),
             "all": cls(WorldModel.PARTS, {**KL_LOSSES, "rec": 1.0, "rew": 1.0, "con": 1.0}),
             "none": cls((), {}),
         }
@@ -77,12 +77,12 @@ class FreezePolicy:
         return presets[name]
 
     @classmethod
-    def resolve(cls, spec: "str | FreezePolicy") -> "FreezePolicy":
+    def resolve(cls, spec: str | FreezePolicy) -> FreezePolicy:
         if not isinstance(spec, (str, FreezePolicy)):
             raise TypeError(f"freeze={spec!r} must be a preset name or a FreezePolicy")
         return cls.preset(spec) if isinstance(spec, str) else spec
 
-    def without_reward(self) -> "FreezePolicy":
+    def without_reward(self) -> FreezePolicy:
         """The same policy with nothing that needs a reward: no reward loss, reward head frozen."""
         losses = {k: v for k, v in self.losses.items() if k != "rew"}
         return FreezePolicy(tuple(p for p in self.trainable if p != "reward_head"), losses)
@@ -145,4 +145,4 @@ def steps_for(env: VecEnv, minutes: float | None, steps: int | None) -> int:
     dt = control_dt(env)
     if dt is None:
         raise ValueError("the env exposes no control_dt, so minutes cannot become steps: pass steps= instead")
-    return max(1, int(round(minutes * 60.0 / dt)))
+    return max(1, round(minutes * 60.0 / dt))

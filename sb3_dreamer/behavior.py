@@ -56,7 +56,7 @@ class Actor(nn.Module):
             return sample_onehot(a).detach()
         return a if deterministic else a + b * torch.randn_like(a)
 
-    def kl_to(self, anchor: "Actor", features: torch.Tensor) -> torch.Tensor:
+    def kl_to(self, anchor: Actor, features: torch.Tensor) -> torch.Tensor:
         """KL(pi(. | s) || anchor(. | s)) per state: how far this actor's action distribution has
         moved from ``anchor``'s (no gradient reaches ``anchor``)."""
         a, b = self._params(features)
@@ -81,7 +81,7 @@ def percentiles(x: torch.Tensor, levels: tuple[float, ...]) -> list[torch.Tensor
     out = []
     for level in levels:
         pos = level * (len(ordered) - 1)
-        lo = int(math.floor(pos))
+        lo = math.floor(pos)
         hi = min(lo + 1, len(ordered) - 1)
         out.append(torch.lerp(ordered[lo], ordered[hi], pos - lo))
     return out

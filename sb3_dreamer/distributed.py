@@ -263,7 +263,7 @@ class DataParallelDreamerV3(DreamerV3):
                              world_size=self._world, group=self._host)
 
     def _excluded_save_params(self) -> list[str]:
-        return super()._excluded_save_params() + ["_rank", "_world", "_host"]
+        return [*super()._excluded_save_params(), "_rank", "_world", "_host"]
 
     def _setup_learn(self, total_timesteps, callback=None, reset_num_timesteps=True, tb_log_name="run",
                      progress_bar=False):

@@ -190,9 +190,8 @@ class DreamerV3(BaseAlgorithm):
         self._last_reward = np.zeros(n_envs, np.float32)
 
     def _excluded_save_params(self) -> list[str]:
-        return super()._excluded_save_params() + [
-            "_updater", "_latent", "_prev_action", "_last_reward", "_train_metrics", "adaptation_replay",
-        ]
+        return [*super()._excluded_save_params(), "_updater", "_latent", "_prev_action", "_last_reward",
+                "_train_metrics", "adaptation_replay"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], []

@@ -4,7 +4,8 @@ The paper scores its four agents (zero-shot, retrained from scratch, privileged 
 adaptation) by the normalised task progress ``info["progress"]`` over the minutes of interaction
 after a failure. An episode scores the env's own statistic ``info["episode"]["progress"]`` when it
 reports one (the mean of the per-step progress, or for ``Screwdriving-v0`` its final value), else the
-mean of its per-step progress, or its return when the env reports no progress. :class:`ProgressCallback` records these scores while an agent learns or adapts,
+mean of its per-step progress, or its return when the env reports no progress.
+:class:`ProgressCallback` records these scores while an agent learns or adapts,
 :func:`track_progress` while a fixed policy acts (the zero-shot agent), and
 :func:`evaluate_progress` scores a policy on fresh episodes.
 """

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import torch
@@ -66,7 +67,7 @@ class MLP(nn.Sequential):
 
     def __init__(self, in_features: int, units: int, layers: int) -> None:
         dims = [in_features] + [units] * layers
-        super().__init__(*[NormLinear(a, b) for a, b in zip(dims[:-1], dims[1:])])
+        super().__init__(*[NormLinear(a, b) for a, b in itertools.pairwise(dims)])
         self.out_features = dims[-1]
 
 

@@ -83,7 +83,7 @@ class DreamerConfig:
     beta2: float = 0.999
     warmup: int = 1000
 
-    def updated(self, **changes: float) -> "DreamerConfig":
+    def updated(self, **changes: float) -> DreamerConfig:
         """A copy with ``changes`` applied; unknown names are an error."""
         known = {f.name for f in fields(self)}
         unknown = sorted(set(changes) - known)

@@ -40,7 +40,7 @@ class LossScales:
     anchor: float = 0.0
 
     @classmethod
-    def from_config(cls, policy: DreamerPolicy) -> "LossScales":
+    def from_config(cls, policy: DreamerPolicy) -> LossScales:
         c = policy.config
         return cls(c.scale_rec, c.scale_rew, c.scale_con, c.scale_dyn, c.scale_rep, c.scale_policy,
                    c.scale_value, c.scale_repval, c.scale_bc)

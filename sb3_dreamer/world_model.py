@@ -41,7 +41,7 @@ class Latent:
         """The input of every head: [flattened stoch, deter]."""
         return torch.cat([self.stoch.flatten(-2), self.deter], -1)
 
-    def detach(self) -> "Latent":
+    def detach(self) -> Latent:
         return Latent(self.deter.detach(), self.stoch.detach())
 
 
@@ -79,7 +79,7 @@ class SequenceModel(nn.Module):
         """One step; loops over time should build a :meth:`stepper` once instead."""
         return self.stepper()(deter, stoch.flatten(-2), action)
 
-    def stepper(self) -> "RecurrentStep":
+    def stepper(self) -> RecurrentStep:
         """The step with its weights assembled for the current parameters (and autocast dtype)."""
         return RecurrentStep(self)
 

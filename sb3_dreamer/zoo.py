@@ -7,7 +7,8 @@
 The entry point adds ``dreamerv3`` to ``rl_zoo3``'s algorithm table, points ``--conf-file`` at the
 packaged hyper-parameters (:data:`HYPERPARAMS`) unless one is given, imports ``newton_tasks`` for
 its env ids, and hands over to ``rl_zoo3``'s own ``train`` or ``enjoy`` script, so every Zoo option
-keeps its meaning (the Zoo's plot scripts need no algorithm table: run them from ``rl_zoo3``). What does not fit DreamerV3 fails before any work starts: learning-rate
+keeps its meaning (the Zoo's plot scripts need no algorithm table: run them from ``rl_zoo3``).
+What does not fit DreamerV3 fails before any work starts: learning-rate
 schedules (the recipe has its own warm-up) and Optuna search (no sampler for DreamerV3 yet).
 """
 

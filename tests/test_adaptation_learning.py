@@ -19,9 +19,9 @@ from sb3_dreamer.evaluation import evaluate_progress
 
 # The example scripts import their siblings by plain name, as they do when run.
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "examples"))
-from adapt import CHECKPOINTS, adapt  # noqa: E402
-from protocol import QUICK  # noqa: E402
-from tasks import make_env  # noqa: E402
+from adapt import CHECKPOINTS, adapt
+from protocol import QUICK
+from tasks import make_env
 
 SEEDS = (0, 1)
 #: Evaluation episodes per agent, on one fixed set of targets.

@@ -8,7 +8,7 @@ import sys
 import pytest
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "examples"))
-import benchmark_adaptation  # noqa: E402
+import benchmark_adaptation
 
 
 class FakeClock:
@@ -23,7 +23,8 @@ class FakeClock:
 
 def test_real_time_ratio_is_interaction_seconds_per_wall_second(monkeypatch):
     monkeypatch.setattr(benchmark_adaptation, "time", FakeClock(4.0))
-    (row,) = benchmark_adaptation.main(["--task", "PointReach", "--preset", "quick", "--updates", "2", "--device", "cpu"])
+    (row,) = benchmark_adaptation.main(["--task", "PointReach", "--preset", "quick", "--updates", "2",
+                                        "--device", "cpu"])
     per_step = 512.0 / (8 * 32)  # updates per env step: the quick protocol's ratio over its batch
     control_dt = 0.1  # PointReach's seconds per env step
     assert row["updates"] >= 2 and row["hz"] == pytest.approx(1.0 / control_dt)

@@ -8,7 +8,7 @@ import sys
 import pytest
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "examples"))
-import benchmark_peer  # noqa: E402
+import benchmark_peer
 
 
 def _fake_peer(root: pathlib.Path) -> pathlib.Path:
@@ -36,7 +36,7 @@ def test_a_path_without_r2dreamer_fails_clearly(tmp_path, make, capsys):
 def test_a_partial_tree_names_what_is_missing(tmp_path):
     _fake_peer(tmp_path)
     (tmp_path / "rssm.py").unlink()
-    with pytest.raises(ValueError, match="missing rssm.py"):
+    with pytest.raises(ValueError, match=r"missing rssm\.py"):
         benchmark_peer.check_peer_source(tmp_path)
 
 

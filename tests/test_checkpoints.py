@@ -147,7 +147,7 @@ def test_checkpoint_callback_saves_every_interval_and_keeps_the_newest(tmp_path)
     latest = folder.latest()
     assert latest.metadata == {"task": "PointReach"} and not latest.has_replay
     (latest.folder / MODEL).write_bytes(b"x" * (latest.folder / MODEL).stat().st_size)
-    with pytest.raises(ValueError, match="model.zip' differs from what"):
+    with pytest.raises(ValueError, match=r"model\.zip' differs from what"):
         latest.load(PointReach())
 
 
@@ -167,7 +167,7 @@ def test_pretrain_killed_and_resumed_continues_from_its_last_checkpoint(tmp_path
     first.communicate()
     assert not out.with_suffix(".zip").exists()
     newest = RunFolder(run).latest()
-    again = subprocess.run(command + ["--resume"], cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=240)
+    again = subprocess.run([*command, "--resume"], cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=240)
     assert again.returncode == 0, again.stderr[-3000:]
     assert f"resumed from {newest.folder} at {newest.num_timesteps} steps" in again.stdout
     model = DreamerV3.load(out, env=PointReach())

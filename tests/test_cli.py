@@ -11,8 +11,8 @@ import sys
 import pytest
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "examples"))
-import cli  # noqa: E402
-import pretrain  # noqa: E402
+import cli
+import pretrain
 
 
 @pytest.mark.parametrize(("kind", "good", "bad"), [
@@ -35,7 +35,7 @@ def test_pretrain_refuses_bad_arguments_before_it_writes(argv, tmp_path, capsys)
     out = tmp_path / "model.zip"
     out.write_bytes(b"a trained model")
     with pytest.raises(SystemExit) as exit_:
-        pretrain.main(argv + ["--out", str(out)])
+        pretrain.main([*argv, "--out", str(out)])
     assert exit_.value.code == 2 and argv[0] in capsys.readouterr().err
     assert out.read_bytes() == b"a trained model"
 

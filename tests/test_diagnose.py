@@ -8,8 +8,8 @@ import sys
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "examples"))
 
-from adapt import CHECKPOINTS  # noqa: E402
-from diagnose_reward import reward_reading  # noqa: E402
+from adapt import CHECKPOINTS
+from diagnose_reward import reward_reading
 
 
 def test_reward_head_reading_tracks_the_nominal_robot_and_shows_the_broken_one():

@@ -207,7 +207,7 @@ class _NanObs(PointReach):
 
 class _NanReward(PointReach):
     def step(self, action):
-        obs, reward, term, trunc, info = super().step(action)
+        obs, _reward, term, trunc, info = super().step(action)
         return obs, float("nan"), term, trunc, info
 
 

@@ -10,9 +10,9 @@ import sys
 import pytest
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "examples"))
-import ppo_baseline  # noqa: E402
-from cli import task_option  # noqa: E402
-from tasks import make_env  # noqa: E402
+import ppo_baseline
+from cli import task_option
+from tasks import make_env
 
 
 def test_task_options_are_python_literals_and_reach_the_env():
@@ -35,7 +35,7 @@ def test_a_short_run_on_the_broken_robot_scores_both_robots_into_the_csv(tmp_pat
     args = ["--steps", "128", "--worlds", "2", "--n-steps", "64", "--eval-worlds", "2", "--broken",
             "--option", "episode_steps=20", "--csv", str(out)]
     ppo_baseline.main(args)
-    ppo_baseline.main(args[:-2] + ["--seed", "1", "--csv", str(out)])
+    ppo_baseline.main([*args[:-2], "--seed", "1", "--csv", str(out)])
     rows = list(csv.DictReader(out.open()))
     assert [r["seed"] for r in rows] == ["0", "1"] and {r["trained_on"] for r in rows} == {"broken"}
     assert rows[0]["options"] == "{'episode_steps': 20}"

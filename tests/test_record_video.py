@@ -16,7 +16,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from tests.toy_envs import PointReach
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "examples"))
-from record_video import LABEL_HEIGHT, record, write  # noqa: E402
+from record_video import LABEL_HEIGHT, record, write
 
 
 class DrawnPointReach(PointReach):
@@ -55,7 +55,7 @@ def test_frames_show_both_robots_side_by_side_and_become_a_gif(tmp_path):
 
 def test_mp4_and_bad_input(tmp_path):
     frames = [np.zeros((16, 16, 3), np.uint8)] * 2
-    with pytest.raises(ValueError, match="unknown video format '.avi'"):
+    with pytest.raises(ValueError, match=r"unknown video format '\.avi'"):
         write(frames, tmp_path / "video.avi", fps=5)
     with pytest.raises(ValueError, match="not an RGB array"):
         record({"toy": DummyVecEnv([PointReach])}, {"toy": Push(0.0)}, steps=1, stride=1)

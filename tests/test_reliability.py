@@ -153,7 +153,7 @@ def test_replay_with_another_number_of_streams_is_refused(trained_model, tmp_pat
     three.learn(60)
     three.save_replay_buffer(path)
     one = DreamerV3("MlpPolicy", PointReach(), seed=0, **TEST_KWARGS)
-    with pytest.raises(ValueError, match="holds 3 env streams .* this replay has 1 streams"):
+    with pytest.raises(ValueError, match=r"holds 3 env streams .* this replay has 1 streams"):
         one.load_replay_buffer(path)
     assert one.replay_buffer.n_envs == 1 and len(one.replay_buffer) == 0
 
@@ -326,7 +326,7 @@ def test_loaded_counters_are_validated(saved_path, counters, match):
 def test_load_overrides_and_custom_objects_are_validated(saved_path):
     with pytest.raises(ValueError, match="batch_size=0"):
         DreamerV3.load(saved_path, env=PointReach(), batch_size=0)
-    with pytest.raises(ValueError, match="train_ratio=-1.0"):
+    with pytest.raises(ValueError, match=r"train_ratio=-1\.0"):
         DreamerV3.load(saved_path, env=PointReach(), custom_objects={"train_ratio": -1.0})
     with pytest.raises(TypeError, match=r"unknown overrides \['batch_szie'\]"):
         DreamerV3.load(saved_path, env=PointReach(), batch_szie=8)

@@ -35,7 +35,7 @@ def test_sequences_are_consecutive_steps_of_one_stream():
     replay = make_replay()
     for t in range(8):
         replay.add(record([t, 100 + t]))
-    batch, (env_idx, time_idx) = replay.sample(16, 4)
+    batch, (env_idx, _time_idx) = replay.sample(16, 4)
     obs = batch["obs"][..., 0]
     assert obs.shape == (16, 4)
     diffs = obs[:, 1:] - obs[:, :-1]
@@ -79,7 +79,7 @@ def test_latents_round_trip():
     replay = make_replay()
     for t in range(6):
         replay.add(record([t, 100 + t]))
-    batch, index = replay.sample(2, 3)
+    _batch, index = replay.sample(2, 3)
     deter = torch.randn(2, 3, 3)
     stoch = torch.randn(2, 3, 2, 2)
     replay.write_latents(index, deter, stoch)

@@ -58,4 +58,5 @@ def test_reward_free_adaptation_of_the_shipped_orbital_agent_reads_no_reward_and
         trainable = any(name.startswith(f"{part}.") for part in freeze.trainable)
         assert trainable or torch.equal(value, before[name]), f"frozen {name} changed"
     for part in freeze.trainable:
-        assert any(not torch.equal(p, before[f"{part}.{n}"]) for n, p in wm.get_submodule(part).named_parameters()), part
+        moved = [not torch.equal(p, before[f"{part}.{n}"]) for n, p in wm.get_submodule(part).named_parameters()]
+        assert any(moved), part

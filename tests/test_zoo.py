@@ -11,9 +11,9 @@ import yaml
 
 pytest.importorskip("rl_zoo3")
 
-from rl_zoo3.utils import SimpleLinearSchedule  # noqa: E402
+from rl_zoo3.utils import SimpleLinearSchedule
 
-from sb3_dreamer import DreamerV3, zoo  # noqa: E402
+from sb3_dreamer import DreamerV3, zoo
 
 TEST_HYPERPARAMS = pathlib.Path(__file__).with_name("zoo_hyperparams.yml")
 #: Keys of a Zoo hyper-parameter entry that the Zoo consumes itself.
@@ -85,7 +85,7 @@ def test_what_dreamerv3_does_not_support_fails_clearly(tmp_path):
         zoo.ZooDreamerV3("MlpPolicy", gym.make("Pendulum-v1"), learning_rate=SimpleLinearSchedule(1e-3))
     with pytest.raises(NotImplementedError, match="not supported for dreamerv3"):
         train(tmp_path, "-optimize", "--n-trials", "1", "-n", "10", "--n-jobs", "1")
-    with pytest.raises(SystemExit, match="usage: python -m sb3_dreamer.zoo"):
+    with pytest.raises(SystemExit, match=r"usage: python -m sb3_dreamer\.zoo"):
         zoo.main(["fly"])
 
 

@@ -39,7 +39,8 @@ class PointReach(gym.Env):
         self.x = float(np.clip(self.x + self.gain * float(np.clip(action[0], -1, 1)), -2.0, 2.0))
         self.t += 1
         reward = -abs(self.x - self.target)
-        return self._obs(), reward, False, self.t >= self.episode_length, {"progress": float(np.exp(-abs(self.x - self.target)))}
+        progress = float(np.exp(-abs(self.x - self.target)))
+        return self._obs(), reward, False, self.t >= self.episode_length, {"progress": progress}
 
 
 class ChooseSide(gym.Env):

@@ -23,10 +23,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import newton
 import numpy as np
 import warp as wp
-
-import newton
 
 ARM_DOF = 7
 """Number of arm joints."""

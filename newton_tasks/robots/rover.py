@@ -10,10 +10,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import newton
 import numpy as np
 import warp as wp
-
-import newton
 
 WHEEL_NAMES = ("fl", "fr", "rl", "rr")
 """Wheel order: front-left, front-right, rear-left, rear-right."""

@@ -25,7 +25,7 @@ directly.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import newton
 import numpy as np
@@ -97,7 +97,7 @@ class PlanetaryTraversalConfig(TaskConfig):
     terrain: str = "course"
     terrain_seed: int = 0
     incline_grade: float = 0.3
-    course: TerrainConfig = TerrainConfig()
+    course: TerrainConfig = field(default_factory=TerrainConfig)
     proprio: str = "imu"
     seized_steer_angle: float | None = SEIZED_STEER_ANGLE
     solver_iterations: int = 100

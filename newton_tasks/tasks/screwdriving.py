@@ -338,7 +338,7 @@ class Screwdriving(Task):
         roots = model.joint_X_p.numpy()[model.joint_world_start.numpy()[:W] + h.arm_joints[0]]
         if not np.allclose(roots, roots[0]):
             raise ValueError("Screwdriving-v0 needs every world's arm base at the same pose (replicate spacing 0)")
-        seated = np.asarray(c.nut_position) + (0.0, 0.0, c.screw.head_height)
+        seated = (*np.asarray(c.nut_position), 0.0, 0.0, c.screw.head_height)
         self.seated_top = wp.array(np.tile(seated, (W, 1)), dtype=wp.vec3, device=dev)
         self.screw_params = c.screw.params()
         self.command = wp.zeros(W, dtype=wp.transform, device=dev)
@@ -372,8 +372,8 @@ class Screwdriving(Task):
         wp.launch(screw_substep_kernel, dim=self.num_worlds, device=self.sim.device, inputs=[
             state.body_q, state.body_qd, self.sim.model.body_com, self.bit_body, arm.BIT_LENGTH,
             self.seated_top, self.bit_shape, self.sim.model.shape_material_mu, self.screw_params, self.config.solver_dt,
-        ], outputs=[self.bolt_angle, self.in_socket, self.engagement, self.bolt_force_sum, self.tool_force_sum, self.plate_force_max,
-                    state.body_f])
+        ], outputs=[self.bolt_angle, self.in_socket, self.engagement, self.bolt_force_sum, self.tool_force_sum,
+                    self.plate_force_max, state.body_f])
 
     def evaluate(self) -> None:
         c, s, spec = self.config, self.sim.state, self.config.screw
@@ -399,7 +399,8 @@ class Screwdriving(Task):
             mask, self.rng, self.q_init, math.radians(self.config.reset_noise_deg), k.q_lower, k.q_upper,
             self.coord_stride, self.dof_stride, k.joint_x, k.tcp_x,
         ], outputs=[s.joint_q, s.joint_qd, ctrl.joint_target_q, ctrl.joint_target_qd, self.command,
-                    self.bolt_angle, self.in_socket, self.prev_angle, self.bolt_rate, self.prev_qd, self.tool_force_sum])
+                    self.bolt_angle, self.in_socket, self.prev_angle, self.bolt_rate, self.prev_qd,
+                    self.tool_force_sum])
         newton.eval_fk(self.sim.model, s.joint_q, s.joint_qd, s, mask=mask)
 
     def apply_degradation(self, degradation: Degradation | None, worlds: np.ndarray) -> None:

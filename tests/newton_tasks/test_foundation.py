@@ -178,7 +178,7 @@ def test_termination_ends_the_episode_without_truncation():
     env.reset()
     t, done = 0, np.zeros(4, dtype=bool)
     while not done.any():
-        obs, reward, done, infos = env.step(np.zeros((4, 1), dtype=np.float32))
+        obs, _reward, done, infos = env.step(np.zeros((4, 1), dtype=np.float32))
         t += 1
     # semi-implicit Euler: z after n solver steps = -g dt^2 n (n + 1) / 2, below -0.05 m from n = 10
     assert done.all() and t == 5

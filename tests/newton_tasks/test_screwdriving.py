@@ -253,7 +253,7 @@ def test_ik_tracks_a_relative_pose_command_within_1mm(twin_env):
     action = np.array([[0.3, -0.2, 0.25, 0.2, -0.3, 0.1, 1.0]] * 2, dtype=np.float32)
     twin_env.step(action)
     for _ in range(100):
-        obs, _, _, _ = twin_env.step(np.zeros((2, 7), np.float32) + [0, 0, 0, 0, 0, 0, 1])
+        obs, _, _, _ = twin_env.step([*np.zeros((2, 7), np.float32), 0, 0, 0, 0, 0, 0, 1])
     goal_pos = start[0:3] + 0.1 * action[0, 0:3]
     start_rot = scripted.rot6d_to_matrix(start[None, 3:9])[0]
     goal_rot = scripted.rotvec_to_matrix(0.1 * action[:1, 3:6].astype(np.float64))[0] @ start_rot
@@ -313,7 +313,7 @@ def test_no_nan_in_100k_randomised_world_steps():
         if step == env.task.config.episode_steps:
             controller.reset(obs)
         actions = np.clip(controller(obs) + rng.normal(0.0, 0.5, (128, 7)), -1, 1).astype(np.float32)
-        obs, reward, _, infos = env.step(actions)
+        obs, reward, _, _infos = env.step(actions)
         assert np.isfinite(reward).all() and all(np.isfinite(v).all() for v in obs.values()), f"step {step}"
         largest_reward = max(largest_reward, float(np.abs(reward).max()))
     state = env.task.sim.state

@@ -182,7 +182,7 @@ def test_bad_actions_raise_clear_errors(orbital_random):
         env.step_torch(torch.zeros(16, 13))
     with pytest.raises(ValueError, match="NaN"):
         env.step_torch(torch.from_numpy(nan))
-    with pytest.raises(TypeError, match="torch.Tensor"):
+    with pytest.raises(TypeError, match=r"torch\.Tensor"):
         env.step_torch(nan)
     inf = np.zeros((16, 12), dtype=np.float32)
     inf[0, 0] = -np.inf
@@ -205,9 +205,9 @@ def test_actions_outside_the_box_are_refused_not_clipped(orbital_random):
 
 
 def test_bad_names_raise_clear_errors(orbital_random):
-    with pytest.raises(ValueError, match="unknown task 'Orbital-v9'.*OrbitalNavigation-v0"):
+    with pytest.raises(ValueError, match=r"unknown task 'Orbital-v9'.*OrbitalNavigation-v0"):
         make_vec_env("Orbital-v9")
-    with pytest.raises(ValueError, match="unknown degradation 'engine_fire'.*thruster_failure"):
+    with pytest.raises(ValueError, match=r"unknown degradation 'engine_fire'.*thruster_failure"):
         orbital_random.set_degradation("engine_fire")
     with pytest.raises(ValueError, match="unknown degradation"):
         make_vec_env(ORBITAL, device="cpu", degradation="engine_fire")
