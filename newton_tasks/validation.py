@@ -34,9 +34,12 @@ def check_bool(name: str, value: Any) -> bool:
 
 
 def check_int(name: str, value: Any, low: int | None = None, high: int | None = None) -> int:
-    """``value`` as an ``int`` in ``[low, high]`` (bools and non-integral numbers are refused)."""
+    """``value`` as an ``int`` in ``[low, high]``; integral floats such as ``1e5`` are accepted, as
+    ``sb3_dreamer``'s checks do, while bools and non-integral numbers are refused."""
     valid = _range_text(low, high)
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+    integral = isinstance(value, (int, np.integer)) or (isinstance(value, (float, np.floating))
+                                                         and math.isfinite(value) and float(value).is_integer())
+    if isinstance(value, (bool, np.bool_)) or not integral:
         raise TypeError(f"{name} must be an integer{' ' + valid if valid else ''}, got {value!r}")
     value = int(value)
     if (low is not None and value < low) or (high is not None and value > high):
