@@ -26,28 +26,14 @@ import torch
 from cli import positive_int
 from pretrain import policy_for
 from protocol import PROTOCOLS, select_protocol
-from stable_baselines3.common.callbacks import BaseCallback
 from tasks import DEGRADATIONS, make_env
 
 from sb3_dreamer import DreamerV3
-from sb3_dreamer.adaptation import control_dt
+from sb3_dreamer.adaptation import UpdateCounter, control_dt
 
 NEWTON_TASKS = ("OrbitalNavigation-v0", "PlanetaryTraversal-v0", "Screwdriving-v0")
 #: Replay capacity of the timed agents: 60 minutes of one world at 50 Hz.
 REPLAY_STEPS = 200_000
-
-
-class CountUpdates(BaseCallback):
-    """The updates of one adaptation run (the model's own ``_n_updates`` is restored afterwards)."""
-
-    def _on_training_start(self) -> None:
-        self.updates = -self.model._n_updates
-
-    def _on_step(self) -> bool:
-        return True
-
-    def _on_training_end(self) -> None:
-        self.updates += self.model._n_updates
 
 
 def measure(task: str, preset: str, method: str, updates: int, device: str, compile: bool | None) -> dict:
@@ -66,7 +52,7 @@ def measure(task: str, preset: str, method: str, updates: int, device: str, comp
     run = getattr(model, method)
     options = {"train_ratio": protocol.train_ratio, "world_model_lr": protocol.world_model_lr}
     run(env, steps=model.batch_length + math.ceil(2 / per_step), **options)  # compile kernels, allocate
-    counter = CountUpdates()
+    counter = UpdateCounter()
     steps = model.batch_length + math.ceil(updates / per_step)
     start = time.perf_counter()
     run(env, steps=steps, callback=counter, **options)

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import numpy as np
 import torch
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 from sb3_dreamer.validation import check_int, check_real
@@ -124,6 +125,27 @@ class RewardFreeVecEnv(VecEnvWrapper):
             if episode is not None:
                 info["episode"] = {k: v for k, v in episode.items() if k != "r"}
         return obs, np.full(self.num_envs, np.nan, np.float32), dones, infos
+
+
+class UpdateCounter(BaseCallback):
+    """Counts the gradient updates of one ``learn``, ``adapt`` or ``reward_free_adapt`` run in
+    ``updates``. Adaptation restores the model's own ``_n_updates`` when it ends, so it cannot
+    tell afterwards how many updates the run made."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.updates = 0
+        self._start = 0
+
+    def _on_training_start(self) -> None:
+        self._start = self.model._n_updates
+
+    def _on_step(self) -> bool:
+        self.updates = self.model._n_updates - self._start
+        return True
+
+    def _on_training_end(self) -> None:
+        self.updates = self.model._n_updates - self._start
 
 
 def control_dt(env: VecEnv) -> float | None:

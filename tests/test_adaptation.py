@@ -15,7 +15,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper
 from examples.tasks import PointReach as TimedPointReach
 from examples.tasks import ScaledReward, make_env
 from sb3_dreamer import DreamerV3
-from sb3_dreamer.adaptation import FreezePolicy
+from sb3_dreamer.adaptation import FreezePolicy, UpdateCounter
 from sb3_dreamer.evaluation import (
     ProgressCallback,
     ProgressTracker,
@@ -23,7 +23,6 @@ from sb3_dreamer.evaluation import (
     track_progress,
 )
 from sb3_dreamer.world_model import WorldModel
-from tests.callbacks import CountUpdates
 from tests.toy_envs import PointReach
 
 EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
@@ -93,10 +92,10 @@ def test_frozen_parameters_stay_bit_identical_and_trainable_ones_change(pretrain
     frozen_before = _world_model_params(model, frozen_parts)
     trained_before = _world_model_params(model, policy.trainable)
     actor_before = [p.detach().clone() for p in model.policy.actor.parameters()]
-    grab, updates = GrabOptimizer(), CountUpdates()
+    grab, updates = GrabOptimizer(), UpdateCounter()
     getattr(model, method)(PointReach(), freeze=freeze, callback=[grab, updates], **ADAPT)
 
-    assert updates.count >= 10  # 48 - 33 steps after the first full sequence, one update per step
+    assert updates.updates >= 10  # 48 - 33 steps after the first full sequence, one update per step
     for name, value in _world_model_params(model, frozen_parts).items():
         assert torch.equal(value, frozen_before[name]), f"frozen {name} changed"
     for part in policy.trainable:
@@ -223,9 +222,9 @@ class PoisonedRewards(VecEnvWrapper):
 def test_poisoned_rewards_adapt_without_error_or_nan(pretrained_path, raising):
     env = PoisonedRewards(DummyVecEnv([PointReach, PointReach]), raising)
     model = _load(pretrained_path, env)
-    updates = CountUpdates()
+    updates = UpdateCounter()
     model.reward_free_adapt(env, callback=updates, **ADAPT)
-    assert updates.count >= 10
+    assert updates.updates >= 10
     for name, param in model.policy.named_parameters():
         assert torch.isfinite(param).all(), name
     assert "reward" not in model.adaptation_replay.data
@@ -247,9 +246,9 @@ def test_a_plain_gymnasium_env_adapts_reward_free_without_its_reward_being_read(
     """SB3's Monitor, which wraps a single env, does float(reward); reward-free adaptation must keep
     it from ever seeing one, and still count episodes."""
     model = _load(pretrained_path, PointReach())
-    updates, progress = CountUpdates(), ProgressCallback(control_dt=0.1)
+    updates, progress = UpdateCounter(), ProgressCallback(control_dt=0.1)
     model.reward_free_adapt(PoisonedPointReach(), callback=[updates, progress], **ADAPT)
-    assert updates.count >= 10 and "reward" not in model.adaptation_replay.data
+    assert updates.updates >= 10 and "reward" not in model.adaptation_replay.data
     assert [e.steps for e in progress.tracker.episodes] == [20, 40]
     with pytest.raises(AssertionError, match="a withheld reward was read"):
         _load(pretrained_path, PointReach()).adapt(PoisonedPointReach(), **ADAPT)

@@ -11,9 +11,8 @@ import pytest
 import torch
 
 from sb3_dreamer import DreamerV3
-from sb3_dreamer.adaptation import FreezePolicy
+from sb3_dreamer.adaptation import FreezePolicy, UpdateCounter
 from sb3_dreamer.evaluation import evaluate_progress
-from tests.callbacks import CountUpdates
 from tests.test_adaptation import PoisonedRewards
 
 EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
@@ -49,10 +48,10 @@ def test_reward_free_adaptation_of_the_shipped_orbital_agent_reads_no_reward_and
     wm = model.policy.world_model
     before = {n: p.detach().clone() for n, p in wm.named_parameters()}
     # Updates start with the first full sequence (33 steps), then one per step at this ratio.
-    updates = CountUpdates()
+    updates = UpdateCounter()
     model.reward_free_adapt(env, steps=41, train_ratio=256.0, world_model_lr=3e-5, freeze=freeze, callback=updates)
 
-    assert updates.count >= 8 and "reward" not in model.adaptation_replay.data
+    assert updates.updates >= 8 and "reward" not in model.adaptation_replay.data
     for name, value in wm.named_parameters():
         assert torch.isfinite(value).all(), name
         trainable = any(name.startswith(f"{part}.") for part in freeze.trainable)
