@@ -23,140 +23,17 @@ with the task's zero-action, random-action and scripted-controller levels on the
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import pathlib
 import time
-from typing import Any
 
-import task_baselines
 import torch.distributed as dist
-from cli import non_negative_int, positive_int, task_option
-from curves import LearningCurve, plot_curves
-from gymnasium import spaces
-from protocol import PROTOCOLS, Protocol, select_protocol
-from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.vec_env import VecEnv
-from tasks import DEGRADATIONS, OBSERVATION_SCALES, REWARD_SCALES, TASK_OPTIONS, in_task_units, make_env
 
-from sb3_dreamer import DreamerV3
-from sb3_dreamer.checkpoint import CheckpointEvery, RunFolder
-from sb3_dreamer.distributed import DataParallelDreamerV3, DistributedContext, init_distributed
-
-EVAL_SEED = 12345
-"""Seed of the evaluation worlds: every row of a curve, and every run, scores the same worlds."""
-
-
-def policy_for(space: spaces.Space) -> str:
-    """``MultiInputPolicy`` for Dict observations, ``MlpPolicy`` otherwise."""
-    return "MultiInputPolicy" if isinstance(space, spaces.Dict) else "MlpPolicy"
-
-
-def resume(run: RunFolder, env: VecEnv, context: DistributedContext, settings: dict[str, Any],
-           tensorboard_log: str | None) -> DreamerV3 | None:
-    """The model of ``run``'s newest complete checkpoint, or None when it has none; a run started
-    with other settings is refused."""
-    checkpoint = run.latest()
-    if checkpoint is None:
-        return None
-    if checkpoint.metadata != settings:
-        raise ValueError(f"run folder {run.folder} was started with {checkpoint.metadata}; this run asks for "
-                         f"{settings}: resume it with those settings or pick another --run-dir")
-    model = checkpoint.load(env, cls=DataParallelDreamerV3, device=context.device, tensorboard_log=tensorboard_log)
-    if context.is_main:
-        print(f"resumed from {checkpoint.folder} at {model.num_timesteps} steps")
-    return model
-
-
-def observation_scales(task: str) -> dict[str, list[list[float]]]:
-    """``OBSERVATION_SCALES[task]`` as a run's settings hold it (JSON lists)."""
-    return {key: [list(span) for span in spans] for key, spans in OBSERVATION_SCALES.get(task, {}).items()}
-
-
-def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int, broken: bool = False,
-             device: str = "auto", tensorboard_log: str | None = None, progress_bar: bool = False,
-             run: RunFolder | None = None, checkpoint_every: int = 0, checkpoint_replay: bool = False,
-             resume_run: bool = False, callbacks: list[BaseCallback] | None = None,
-             init: pathlib.Path | None = None, options: dict[str, Any] | None = None) -> DreamerV3:
-    """A DreamerV3 trained for ``steps`` env steps on ``task`` (the broken robot when ``broken``:
-    the paper's agent retrained from scratch); data-parallel over ``num_envs`` worlds under torchrun.
-
-    With ``checkpoint_every`` it checkpoints into ``run`` (rank 0 writes); with ``resume_run`` it
-    continues from ``run``'s newest complete checkpoint, if there is one, up to ``steps``.
-    ``callbacks`` (e.g. a :class:`~curves.LearningCurve`) run after the checkpoint callback. With
-    ``init`` (a saved model, e.g. a shipped agent) a fresh run starts from that model and its
-    counters instead of a new one, and trains on up to ``steps``. A new run's first
-    ``protocol.demonstrations[task]`` steps are the task's scripted controller acting
-    (``DreamerV3.learn_from_demonstrations``); a run resumed from a checkpoint without its replay
-    starts with as many again, so its replay holds them as the original's did. ``options``
-    override the task's ``TASK_OPTIONS`` and are part of the run's settings.
-    """
-    context = init_distributed(device)
-    if num_envs % context.world_size:
-        raise ValueError(f"{num_envs} worlds do not split evenly over {context.world_size} ranks")
-    if (checkpoint_every or resume_run) and run is None:
-        raise ValueError("checkpoints and resuming need a run folder (run=RunFolder(...))")
-    options = options or {}
-    env = make_env(task, broken=broken, num_envs=num_envs // context.world_size, seed=seed + context.rank,
-                   device=context.device, **options)
-    demo_steps = 0 if init is not None else protocol.demonstrations.get(task, 0)
-    task_options = {**TASK_OPTIONS.get(task, {}), **options}
-    settings = {"task": task, "envs": num_envs, "seed": seed, "broken": broken,
-                "options": json.loads(json.dumps(task_options)),  # as the run folder's JSON holds them
-                "demonstrations": demo_steps, "model": protocol.model_for(task),
-                "reward_scale": REWARD_SCALES.get(task, 1.0), "observation_scales": observation_scales(task)}
-    model = resume(run, env, context, settings, tensorboard_log) if resume_run else None
-    resumed = model is not None
-    if not resumed:
-        if run is not None and run.latest() is not None:
-            raise FileExistsError(f"run folder {run.folder} already holds checkpoints: pass --resume to continue "
-                                  "that run, or choose another --run-dir")
-        if init is not None:
-            model = DataParallelDreamerV3.load(init, env=env, device=context.device, tensorboard_log=tensorboard_log)
-        else:
-            model = DataParallelDreamerV3(policy_for(env.observation_space), env, seed=seed, device=context.device,
-                                          tensorboard_log=tensorboard_log, **protocol.model_for(task))
-    callback = list(callbacks or [])
-    if checkpoint_every:
-        callback.insert(0, CheckpointEvery(run, checkpoint_every, replay=checkpoint_replay, metadata=settings))
-    fresh = not resumed and init is None
-    if resumed and len(model.replay_buffer) == 0:  # a checkpoint without its replay: show them again
-        shown = min(demo_steps, max(steps - model.num_timesteps, 0))
-    else:
-        shown = max(min(demo_steps, steps) - model.num_timesteps, 0)
-    if shown:
-        demo = in_task_units(task_baselines.demonstrator(task, task_options), env)
-        model.learn_from_demonstrations(demo, shown,
-                                        action_noise=protocol.demonstration_noise.get(task, 0.0), callback=callback,
-                                        tb_log_name=task, reset_num_timesteps=fresh, progress_bar=progress_bar)
-        fresh = False
-    # One TensorBoard name per task: a continued learn logs to its name's newest run, never another task's.
-    model.learn(max(steps - model.num_timesteps, 0), callback=callback, tb_log_name=task, reset_num_timesteps=fresh,
-                progress_bar=progress_bar)
-    return model
-
-
-def _is_main_rank() -> bool:
-    """Rank 0 under torchrun (``RANK`` unset: a plain run)."""
-    return int(os.environ.get("RANK", "0")) == 0
-
-
-def learning_curve(task: str, args: argparse.Namespace) -> LearningCurve:
-    """The evaluation callback of ``--eval-every``: fresh seeded nominal worlds, rows in ``<run-dir>/curve.csv``."""
-    eval_env = make_env(task, broken=False, num_envs=args.eval_worlds, seed=EVAL_SEED, **dict(args.option))
-    return LearningCurve(eval_env, args.run_dir / "curve.csv", args.eval_every, seed=EVAL_SEED,
-                         resume=args.resume or args.init is not None, verbose=1)
-
-
-def reference_levels(task: str, worlds: int, options: dict[str, Any] | None = None) -> dict[str, float]:
-    """Zero-action, random-action and scripted-controller progress on the evaluation worlds of a
-    Newton task, labelled for the plot; none for the toy, which has no scripted controller."""
-    if task not in task_baselines.TASKS:
-        return {}
-    scores = task_baselines.reference_scores(task, worlds, EVAL_SEED, names=("zero", "random", "scripted"),
-                                             options=options)
-    labels = {"zero": "zero action", "random": "random action", "scripted": "scripted controller"}
-    return {f"{labels[name]} ({value:.2f})": value for name, value in scores.items()}
+from experiments.cli import non_negative_int, positive_int, task_option
+from experiments.curves import plot_curves
+from experiments.pretraining import is_main_rank, learning_curve, pretrain, reference_levels
+from experiments.protocol import PROTOCOLS, select_protocol
+from experiments.tasks import DEGRADATIONS
+from sb3_dreamer.checkpoint import RunFolder
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -196,7 +73,10 @@ def main(argv: list[str] | None = None) -> None:
     task = args.task or protocol.tasks[0]
     steps = protocol.pretrain_steps if args.steps is None else args.steps
     run = RunFolder(args.run_dir) if args.checkpoint_every or args.resume else None
-    curve = learning_curve(task, args) if args.eval_every and _is_main_rank() else None
+    curve = None
+    if args.eval_every and is_main_rank():
+        curve = learning_curve(task, args.run_dir, args.eval_every, args.eval_worlds,
+                               resume=args.resume or args.init is not None, options=dict(args.option))
     start = time.perf_counter()
     model = pretrain(protocol, task, steps, protocol.pretrain_envs if args.envs is None else args.envs, args.seed,
                      device=args.device, tensorboard_log=args.tensorboard_log, progress_bar=args.progress_bar,

@@ -1,16 +1,16 @@
 """Quickstart: break a pre-trained robot, then let it adapt without any reward.
 
-    python examples/quickstart.py                        # shipped OrbitalNavigation-v0 agent, CPU, minutes
-    python examples/quickstart.py --task PointReach      # the toy, with its shipped agent
-    python examples/quickstart.py --task PointReach --from-scratch   # pre-train the toy first (~5 min)
+    python examples/quickstart.py                  # shipped OrbitalNavigation-v0 agent, CPU, a few minutes
 
-Scores the pre-trained agent on the nominal and on the broken robot (for orbital navigation the
-thrusters 0-2 fail; for the toy its motor is reversed), adapts it reward-free with the protocol's
-freeze (both protocols use ``"anchored"``: only the sequence model and dynamics prior learn, from
-the KL of new transitions plus their reconstruction through the frozen decoder; the actor-critic
-retrains in imagination on the frozen reward head), scores it again, prints a table and saves a
-plot of progress against interaction time. The window is short (``QUICK_MINUTES``) so that the whole
-run takes a few minutes on a 2-core CPU; ``examples/reproduce_paper.py`` runs the full protocol.
+Loads the shipped agent (pre-trained on the nominal spacecraft), scores it on the nominal robot
+and on the broken one (thrusters 0-2 fail), adapts it reward-free for ``QUICK_MINUTES`` minutes of
+interaction on one broken world, scores it again, prints a table and saves a plot of progress
+against interaction time. The adaptation settings are the ``cpu`` protocol's
+(``experiments/protocol.py``): the ``"anchored"`` freeze, where only the sequence model and dynamics
+prior learn, from the KL of new transitions plus their reconstruction through the frozen decoder,
+and the actor-critic retrains in imagination on the frozen reward head. The protocol adapts for 10
+minutes; ``python -m experiments.reproduce_paper`` runs it in full, and ``python -m
+experiments.quickstart --task PointReach`` runs this on the toy task.
 """
 
 from __future__ import annotations
@@ -24,19 +24,22 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from adapt import CHECKPOINTS, adapt, evaluation_env, load_for_adaptation
-from cli import non_negative_int, positive_float, positive_int
-from pretrain import pretrain
-from protocol import PROTOCOLS, select_protocol
-from tasks import DEGRADATIONS
+import torch
 
-from sb3_dreamer.evaluation import evaluate_progress
+from experiments.cli import non_negative_int, positive_float, positive_int
+from newton_tasks import make_vec_env
+from sb3_dreamer import DreamerV3
+from sb3_dreamer.evaluation import ProgressCallback, evaluate_progress
 
-#: The quickstart's interaction window per protocol, in minutes: short enough for a few minutes of CPU.
-QUICK_MINUTES = {"quick": 1.0, "cpu": 3.0, "paper": 60.0}
+TASK = "OrbitalNavigation-v0"
+FAILURE = "thruster_failure"
+#: The agent pre-trained on the nominal robot, shipped with the examples.
+CHECKPOINT = pathlib.Path(__file__).resolve().parent / "checkpoints" / f"{TASK}.zip"
+#: Minutes of interaction after the failure: short enough for a few minutes of CPU.
+QUICK_MINUTES = 3.0
 
 
-def plot(path: pathlib.Path, task: str, episodes, references: dict[str, np.ndarray], minutes: float) -> None:
+def plot(path: pathlib.Path, episodes, references: dict[str, np.ndarray], minutes: float) -> None:
     """Episode progress while adapting, with the scores of the reference agents as lines."""
     fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
     t = np.array([e.minutes for e in episodes])
@@ -48,7 +51,7 @@ def plot(path: pathlib.Path, task: str, episodes, references: dict[str, np.ndarr
     for (name, values), color in zip(references.items(), ("tab:blue", "tab:red")):
         ax.axhline(values.mean(), color=color, ls="--", label=name)
     ax.set(xlabel="interaction time after the failure [min]", ylabel="task progress", xlim=(0, minutes),
-           ylim=(0, 1), title=f"{task}: {DEGRADATIONS[task]}")
+           ylim=(0, 1), title=f"{TASK}: {FAILURE}")
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     fig.savefig(path)
@@ -57,51 +60,56 @@ def plot(path: pathlib.Path, task: str, episodes, references: dict[str, np.ndarr
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--task", choices=sorted(DEGRADATIONS), default="OrbitalNavigation-v0")
-    parser.add_argument("--preset", choices=sorted(PROTOCOLS),
-                        help="default: quick for PointReach, cpu for the Newton tasks")
-    parser.add_argument("--checkpoint", type=pathlib.Path,
-                        help="pre-trained agent (default: the shipped one, examples/checkpoints/<task>.zip)")
-    parser.add_argument("--from-scratch", action="store_true", help="pre-train instead of loading a checkpoint")
-    parser.add_argument("--minutes", type=positive_float,
+    parser.add_argument("--checkpoint", type=pathlib.Path, default=CHECKPOINT,
+                        help=f"pre-trained agent (default: the shipped one, examples/checkpoints/{TASK}.zip)")
+    parser.add_argument("--minutes", type=positive_float, default=QUICK_MINUTES,
                         help="interaction time after the failure (default: QUICK_MINUTES)")
     parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--episodes", type=positive_int, default=10, help="evaluation episodes per score")
     parser.add_argument("--device", default="auto", help="torch device of the agent: auto, cpu, cuda")
     parser.add_argument("--plot", type=pathlib.Path, default=pathlib.Path("quickstart.png"))
     args = parser.parse_args(argv)
-
-    task = args.task
-    preset = args.preset or ("quick" if task == "PointReach" else "cpu")
-    protocol = select_protocol(preset)
-    minutes = QUICK_MINUTES[preset] if args.minutes is None else args.minutes
+    if not args.checkpoint.exists():
+        parser.error(f"no pre-trained agent at {args.checkpoint}: pass --checkpoint")
+    torch.set_num_threads(1)  # small models are launch-bound on a CPU: more threads only spin
+    sim_device = None if args.device == "auto" else args.device
     start = time.perf_counter()
-    checkpoint = args.checkpoint or CHECKPOINTS / f"{task}.zip"
-    if args.from_scratch:
-        checkpoint = pathlib.Path("quickstart_pretrained.zip")
-        print(f"pre-training on the nominal {task} for {protocol.pretrain_steps} steps ...")
-        pretrain(protocol, task, protocol.pretrain_steps, protocol.pretrain_envs, args.seed,
-                 device=args.device).save(checkpoint)
-    elif not checkpoint.exists():
-        parser.error(f"no pre-trained agent at {checkpoint}: pass --checkpoint, or --from-scratch to make one")
-    # Eager loops: compiling them costs minutes on a CPU, more than a short window gains back.
-    model, broken = load_for_adaptation(checkpoint, task, args.seed, args.device, compile=False)
 
-    def evaluate(broken_robot: bool) -> np.ndarray:
-        return evaluate_progress(model, evaluation_env(task, broken_robot, args.seed, args.device), args.episodes)
+    # One broken robot to adapt on: thrusters 0-2 fail, nominal physics (no domain randomisation).
+    broken = make_vec_env(TASK, num_envs=1, degradation=FAILURE, randomize=False, seed=args.seed, device=sim_device)
+    # Eager loops (compile=False): compiling them costs minutes on a CPU, more than a short window gains back.
+    model = DreamerV3.load(args.checkpoint, env=broken, device=args.device, compile=False)
+    model.set_random_seed(args.seed)
 
-    scores = {"pre-trained, nominal robot": evaluate(False), "zero-shot, broken robot": evaluate(True)}
-    print(f"adapting reward-free for {minutes:g} minutes of interaction ...")
-    progress = adapt(model, broken, protocol, "reward-free", minutes)
-    scores["reward-free adapted, broken robot"] = evaluate(True)
+    def evaluate(failure: str | None) -> np.ndarray:
+        """Progress of the deterministic policy over fresh episodes, the same ones for every agent."""
+        env = make_vec_env(TASK, num_envs=1, degradation=failure, randomize=False, seed=args.seed + 1000,
+                           device=sim_device)
+        return evaluate_progress(model, env, args.episodes)
+
+    scores = {"pre-trained, nominal robot": evaluate(None), "zero-shot, broken robot": evaluate(FAILURE)}
+    print(f"adapting reward-free for {args.minutes:g} minutes of interaction ...")
+    progress = ProgressCallback()  # records each episode's progress against interaction time
+    model.reward_free_adapt(
+        broken,
+        minutes=args.minutes,
+        train_ratio=128.0,  # replayed steps per env step (the paper: 2048)
+        freeze="anchored",  # what learns: the sequence model and the dynamics prior
+        world_model_lr=3e-5,
+        actor_critic_lr=3e-5,
+        action_noise=0.02,  # Gaussian noise on the actor's actions while interacting
+        callback=progress,
+        progress_bar=True,
+    )
+    scores["reward-free adapted, broken robot"] = evaluate(FAILURE)
 
     metric = progress.tracker.metric
-    print(f"\n{task}, failure: {DEGRADATIONS[task]}  ({args.episodes} episodes each, deterministic policy)")
+    print(f"\n{TASK}, failure: {FAILURE}  ({args.episodes} episodes each, deterministic policy)")
     print(f"{'agent':<36}{metric:>10}{'std':>8}")
     for name, values in scores.items():
         print(f"{name:<36}{values.mean():>10.3f}{values.std():>8.3f}")
-    plot(args.plot, task, progress.tracker.episodes,
-         {k: scores[k] for k in ("pre-trained, nominal robot", "zero-shot, broken robot")}, minutes)
+    plot(args.plot, progress.tracker.episodes,
+         {k: scores[k] for k in ("pre-trained, nominal robot", "zero-shot, broken robot")}, args.minutes)
     print(f"\nplot: {args.plot}   total time {time.perf_counter() - start:.0f} s")
 
 

@@ -21,10 +21,11 @@ from collections.abc import Sequence
 from typing import Protocol
 
 import numpy as np
-from cli import non_negative_int, positive_float, positive_int
 from PIL import Image, ImageDraw
 from stable_baselines3.common.vec_env import VecEnv
-from task_baselines import TASKS, scripted_policy
+
+from experiments.cli import non_negative_int, positive_float, positive_int
+from experiments.task_baselines import TASKS, scripted_policy
 
 LABEL_HEIGHT = 14
 

@@ -13,10 +13,10 @@ import time
 
 import gymnasium as gym
 import torch
-from cli import non_negative_int, positive_float, positive_int
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
+from experiments.cli import non_negative_int, positive_float, positive_int
 from sb3_dreamer import DreamerV3, presets
 
 

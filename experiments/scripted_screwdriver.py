@@ -19,8 +19,8 @@ import argparse
 from collections.abc import Sequence
 
 import numpy as np
-from cli import non_negative_float, non_negative_int, positive_float, positive_int
 
+from experiments.cli import non_negative_float, non_negative_int, positive_float, positive_int
 from newton_tasks import get_task_class, make_vec_env
 from newton_tasks.degradation import MountMisalignment
 from newton_tasks.robots.arm import TOOL_LENGTH

@@ -23,11 +23,11 @@ import os
 import time
 
 import torch
-from cli import positive_int
-from pretrain import policy_for
-from protocol import PROTOCOLS, select_protocol
-from tasks import DEGRADATIONS, make_env
 
+from experiments.cli import positive_int
+from experiments.pretraining import policy_for
+from experiments.protocol import PROTOCOLS, select_protocol
+from experiments.tasks import DEGRADATIONS, make_env
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.adaptation import UpdateCounter, control_dt
 

@@ -17,14 +17,13 @@ import argparse
 import platform
 import sys
 import time
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import torch
-from cli import non_negative_int, positive_int
 from gymnasium import spaces
 
+from experiments.cli import non_negative_int, positive_int
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.update import LossScales, dreamer_loss
 from sb3_dreamer.world_model import Latent
@@ -168,8 +167,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
     if "--env" in argv:
-        sys.path.insert(0, str(Path(__file__).resolve().parent))
-        from env_benchmark import main as env_main
+        from experiments.env_benchmark import main as env_main
 
         env_main(argv)
         return

@@ -27,9 +27,9 @@ from pathlib import Path
 
 import torch
 import torch.distributed as dist
-from cli import non_negative_int, positive_float, positive_int
 from gymnasium import spaces
 
+from experiments.cli import non_negative_int, positive_float, positive_int
 from newton_tasks import make_vec_env
 from sb3_dreamer.distributed import DataParallelDreamerV3, init_distributed
 

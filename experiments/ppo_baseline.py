@@ -27,11 +27,11 @@ import time
 
 import numpy as np
 import torch
-from cli import non_negative_int, positive_int, task_option
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
-from tasks import DEGRADATIONS, make_env
 
+from experiments.cli import non_negative_int, positive_int, task_option
+from experiments.tasks import DEGRADATIONS, make_env
 from sb3_dreamer.evaluation import ProgressCallback, evaluate_progress
 
 NEWTON_TASKS = [task for task in DEGRADATIONS if task != "PointReach"]

@@ -37,11 +37,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
-from cli import non_negative_int, positive_int
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from benchmark import _fill_replay, _ShapeEnv, _sync
-
+from experiments.benchmark import _fill_replay, _ShapeEnv, _sync
+from experiments.cli import non_negative_int, positive_int
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.presets import SIZES, ModelSize
 

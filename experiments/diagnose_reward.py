@@ -20,10 +20,10 @@ import pathlib
 
 import numpy as np
 import torch
-from adapt import CHECKPOINTS
-from cli import non_negative_int, positive_int
-from tasks import DEGRADATIONS, make_env
 
+from experiments.adaptation import CHECKPOINTS
+from experiments.cli import non_negative_int, positive_int
+from experiments.tasks import DEGRADATIONS, make_env
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.world_model import Latent
 

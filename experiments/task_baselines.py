@@ -31,20 +31,20 @@ from typing import Any
 
 import numpy as np
 import torch
-from cli import non_negative_float, non_negative_int, positive_int, task_option
-from scripted_rover import ScriptedRover
-from scripted_screwdriver import ScriptedScrewdriver
-from scripted_spacecraft import ScriptedSpacecraft
 from stable_baselines3 import PPO
-from tasks import TASK_OPTIONS
 
+from experiments.adaptation import CHECKPOINTS
+from experiments.cli import non_negative_float, non_negative_int, positive_int, task_option
+from experiments.scripted_rover import ScriptedRover
+from experiments.scripted_screwdriver import ScriptedScrewdriver
+from experiments.scripted_spacecraft import ScriptedSpacecraft
+from experiments.tasks import TASK_OPTIONS
 from newton_tasks import get_task_class, make_vec_env
 from sb3_dreamer.dreamer import Demonstrator
 from sb3_dreamer.evaluation import evaluate_progress
 
 POLICIES = ("zero", "random", "scripted", "degraded", "aware")
-AWARE_POLICIES = {"PlanetaryTraversal-v0": Path(__file__).parent / "checkpoints" / "references"
-                  / "PlanetaryTraversal-v0_ppo_broken.zip"}
+AWARE_POLICIES = {"PlanetaryTraversal-v0": CHECKPOINTS / "references" / "PlanetaryTraversal-v0_ppo_broken.zip"}
 """Failure-aware references that are trained policies (SB3 PPO on the broken robot, ``ppo_baseline.py``)."""
 
 

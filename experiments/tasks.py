@@ -1,70 +1,19 @@
 """The tasks the examples run, nominal or broken, as SB3 VecEnvs.
 
-``PointReach`` is a CPU-sized stand-in with a known morphological failure (its motor is wired
-backwards), so the method can be seen in minutes; the three Newton tasks are the paper's, each
-with its failure mode.
+``PointReach`` (:mod:`experiments.toy`) is a CPU-sized stand-in with a known morphological failure
+(its motor is wired backwards), so the method can be seen in minutes; the three Newton tasks are
+the paper's, each with its failure mode.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import ClassVar
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecEnvWrapper
 
-
-class PointReach(gym.Env):
-    """Drive a point on a line to a random target at 10 Hz; 20-step (2 s) episodes.
-
-    Reward ``-|x - target|`` per step; ``info["progress"]`` is ``exp(-|x - target|)``, so an
-    episode's progress is about 0.9 for a good policy, 0.63 for standing still and under 0.3 for
-    one that drives away. ``gain`` is how far a full action moves the point per step; the
-    ``"reversed_motor"`` failure flips its sign.
-
-    With ``randomize`` (pre-training, like the Newton tasks' domain randomisation) each episode
-    starts the point at U(-2, 2) and scales the gain by U(2/3, 4/3), and each step pushes the
-    point by U(-0.5, 0.5) with probability 0.2. Without pushes a world model predicts every state
-    from the actions alone and learns to ignore the observations, so its posterior would not
-    notice a failure; without the random starts its reward head never sees the far ends of the
-    line, and a reward-free agent that reaches them there believes it is doing well.
-    """
-
-    metadata: ClassVar[dict] = {"render_modes": []}
-    control_dt = 0.1
-    episode_length = 20
-
-    def __init__(self, gain: float = 0.3, randomize: bool = False) -> None:
-        self.nominal_gain = gain
-        self.gain = gain
-        self.randomize = randomize
-        self.observation_space = spaces.Box(-2.0, 2.0, (2,), np.float32)
-        self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
-
-    def _obs(self) -> np.ndarray:
-        return np.array([self.x, self.target], np.float32)
-
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        self.t = 0
-        self.target = float(self.np_random.uniform(-1.0, 1.0))
-        self.x = float(self.np_random.uniform(-2.0, 2.0)) if self.randomize else 0.0
-        scale = self.np_random.uniform(2.0 / 3.0, 4.0 / 3.0) if self.randomize else 1.0
-        self.gain = self.nominal_gain * scale
-        return self._obs(), {}
-
-    def step(self, action):
-        action = float(np.asarray(action).reshape(-1)[0])
-        if not np.isfinite(action):
-            raise ValueError(f"action must be finite, got {action}")
-        push = self.np_random.uniform(-0.5, 0.5) if self.randomize and self.np_random.random() < 0.2 else 0.0
-        self.x = float(np.clip(self.x + self.gain * np.clip(action, -1.0, 1.0) + push, -2.0, 2.0))
-        self.t += 1
-        distance = abs(self.x - self.target)
-        return self._obs(), -distance, False, self.t >= self.episode_length, {"progress": float(np.exp(-distance))}
-
+from experiments.toy import PointReach
 
 #: Task name -> its failure mode (the paper's, for the Newton tasks).
 DEGRADATIONS = {

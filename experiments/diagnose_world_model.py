@@ -22,19 +22,19 @@ import pathlib
 import time
 
 import matplotlib
-from cli import non_negative_int, positive_float, positive_int
+
+from experiments.adaptation import CHECKPOINTS
+from experiments.cli import non_negative_int, positive_float, positive_int
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from protocol import PROTOCOLS, select_protocol
-from tasks import DEGRADATIONS, make_env
 
+from experiments.protocol import PROTOCOLS, select_protocol
+from experiments.tasks import DEGRADATIONS, make_env
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.adaptation import control_dt, steps_for
 from sb3_dreamer.diagnostics import OpenLoopCallback, OpenLoopPrediction, collect_trajectories, open_loop_prediction
-
-CHECKPOINTS = pathlib.Path(__file__).resolve().parent / "checkpoints"
 
 
 def write_csv(path: pathlib.Path, results: dict[str, OpenLoopPrediction]) -> None:

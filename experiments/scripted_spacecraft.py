@@ -20,8 +20,8 @@ import argparse
 from collections.abc import Sequence
 
 import numpy as np
-from cli import non_negative_int, positive_int
 
+from experiments.cli import non_negative_int, positive_int
 from newton_tasks import make_vec_env
 from newton_tasks.robots import spacecraft
 

@@ -18,8 +18,8 @@ from collections.abc import Callable, Sequence
 
 import torch
 import warp as wp
-from cli import non_negative_int, positive_float, positive_int
 
+from experiments.cli import non_negative_int, positive_float, positive_int
 from newton_tasks import make_vec_env
 
 

@@ -44,12 +44,12 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from adapt import CHECKPOINTS, adapt, adaptation_env, evaluation_env, load_for_adaptation
-from cli import non_negative_int, positive_int
-from pretrain import policy_for, pretrain
-from protocol import PROTOCOLS, Protocol, select_protocol
-from tasks import DEGRADATIONS
 
+from experiments.adaptation import CHECKPOINTS, adapt, adaptation_env, evaluation_env, load_for_adaptation
+from experiments.cli import non_negative_int, positive_int
+from experiments.pretraining import policy_for, pretrain
+from experiments.protocol import PROTOCOLS, Protocol, select_protocol
+from experiments.tasks import DEGRADATIONS
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.adaptation import steps_for
 from sb3_dreamer.evaluation import EpisodeScore, ProgressCallback, evaluate_progress, track_progress

@@ -16,8 +16,8 @@ import argparse
 from collections.abc import Sequence
 
 import numpy as np
-from cli import non_negative_int, positive_float, positive_int
 
+from experiments.cli import non_negative_int, positive_float, positive_int
 from newton_tasks import NewtonVecEnv, make_vec_env
 
 STEER_ACTION_SCALE = 0.7854

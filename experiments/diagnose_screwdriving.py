@@ -20,11 +20,11 @@ import pathlib
 
 import numpy as np
 import torch
-from cli import positive_int
 from stable_baselines3.common.vec_env import VecEnv
-from task_baselines import demonstrator
-from tasks import TASK_OPTIONS, in_task_units, make_env, observation_scaler
 
+from experiments.cli import positive_int
+from experiments.task_baselines import demonstrator
+from experiments.tasks import TASK_OPTIONS, in_task_units, make_env, observation_scaler
 from sb3_dreamer import DreamerV3
 
 TASK = "Screwdriving-v0"
