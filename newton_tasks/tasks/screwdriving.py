@@ -338,7 +338,7 @@ class Screwdriving(Task):
         roots = model.joint_X_p.numpy()[model.joint_world_start.numpy()[:W] + h.arm_joints[0]]
         if not np.allclose(roots, roots[0]):
             raise ValueError("Screwdriving-v0 needs every world's arm base at the same pose (replicate spacing 0)")
-        seated = (*np.asarray(c.nut_position), 0.0, 0.0, c.screw.head_height)
+        seated = np.asarray(c.nut_position) + np.array((0.0, 0.0, c.screw.head_height))
         self.seated_top = wp.array(np.tile(seated, (W, 1)), dtype=wp.vec3, device=dev)
         self.screw_params = c.screw.params()
         self.command = wp.zeros(W, dtype=wp.transform, device=dev)
