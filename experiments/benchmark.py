@@ -3,12 +3,12 @@
 Agent: updates/s and replayed steps/s for a model size on a device, plus the split of one eager
 update between the world model and behaviour (imagination, actor, critic)::
 
-    python examples/benchmark.py --size size1m --device cuda
-    python examples/benchmark.py --size debug --batch-size 8 --batch-length 32 --device cpu
+    python -m experiments.benchmark --size size1m --device cuda
+    python -m experiments.benchmark --size debug --batch-size 8 --batch-length 32 --device cpu
 
-Env: ``--env`` hands the remaining arguments to ``examples/env_benchmark.py``::
+Env: ``--env`` hands the remaining arguments to ``experiments/env_benchmark.py``::
 
-    python examples/benchmark.py --env OrbitalNavigation-v0 --device cpu --worlds 1 64 512
+    python -m experiments.benchmark --env OrbitalNavigation-v0 --device cpu --worlds 1 64 512
 """
 
 from __future__ import annotations

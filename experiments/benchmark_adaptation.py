@@ -1,8 +1,8 @@
 """Speed of reward-free adaptation against real time, per task and protocol.
 
-    python examples/benchmark_adaptation.py --device cpu                     # the three tasks, paper and cpu
-    python examples/benchmark_adaptation.py --task OrbitalNavigation-v0 --preset paper --updates 200
-    python examples/benchmark_adaptation.py --device cuda --updates 500
+    python -m experiments.benchmark_adaptation --device cpu                     # the three tasks, paper and cpu
+    python -m experiments.benchmark_adaptation --task OrbitalNavigation-v0 --preset paper --updates 200
+    python -m experiments.benchmark_adaptation --device cuda --updates 500
 
 For each task and protocol, runs ``reward_free_adapt`` (``--method adapt`` for the privileged
 baseline) on one broken world at the protocol's training ratio (2048 for ``paper``, 128 for

@@ -8,8 +8,8 @@ so the global batch grows with N (weak scaling) and the train ratio keeps its me
 - env steps/s and updates/s of the whole ``learn`` loop (acting, env, updates at ``--train-ratio``);
 - efficiency: the N-GPU throughput divided by N times the 1-GPU throughput.
 
-    python examples/benchmark_distributed.py --gpus 1 2 4
-    python examples/benchmark_distributed.py --device cpu --gpus 1 2 --worlds 4 --size debug \\
+    python -m experiments.benchmark_distributed --gpus 1 2 4
+    python -m experiments.benchmark_distributed --device cpu --gpus 1 2 --worlds 4 --size debug \\
         --batch-per-gpu 4 --batch-length 16 --env-steps 64 --updates 4   # gloo smoke test
 """
 

@@ -7,9 +7,9 @@ observations and 12 actions, as ``OrbitalNavigation-v0``), device and thread cou
 alternate ours and the peer's, so that a shared machine's load hits both alike; the figure to
 report is the median over rounds of the peer's time over ours::
 
-    python examples/benchmark_peer.py --peer .dev/peer/r2dreamer_src --device cpu --threads 1 --compile
-    python examples/benchmark_peer.py --peer .dev/peer/r2dreamer_src --batch-size 8 --batch-length 32 --imag-last 8
-    python examples/benchmark_peer.py --peer .dev/peer/r2dreamer_src --device cuda --compile
+    python -m experiments.benchmark_peer --peer .dev/peer/r2dreamer_src --device cpu --threads 1 --compile
+    python -m experiments.benchmark_peer --peer .dev/peer/r2dreamer_src --batch-size 8 --batch-length 32 --imag-last 8
+    python -m experiments.benchmark_peer --peer .dev/peer/r2dreamer_src --device cuda --compile
 
 What each side times: ours is ``DreamerV3.train`` (replay sampling, the update, the latents
 written back); the peer's is ``Dreamer.update`` on a pool of random batches already on the device

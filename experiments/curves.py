@@ -4,7 +4,7 @@
 policy on a separate evaluation env (one episode per world, the same seeded worlds every time),
 adds a CSV row (env steps, updates, wall time, evaluation and training return and progress)
 and logs the same numbers to TensorBoard. ``eval_return`` sums the rewards the agent is trained
-on (scaled where ``examples/tasks.REWARD_SCALES`` scales them); ``train_return`` is the task's
+on (scaled where ``experiments/tasks.REWARD_SCALES`` scales them); ``train_return`` is the task's
 own return from ``info["episode"]``, unscaled, as SB3 logs it. :func:`plot_curves` draws a CSV
 with the task's reference levels (zero action, random action, scripted controller).
 """

@@ -1,7 +1,7 @@
 """What a pre-trained agent's frozen reward head says about the broken robot, beside the reward.
 
-    python examples/diagnose_reward.py --task PlanetaryTraversal-v0
-    python examples/diagnose_reward.py --task OrbitalNavigation-v0 --steps 300
+    python -m experiments.diagnose_reward --task PlanetaryTraversal-v0
+    python -m experiments.diagnose_reward --task OrbitalNavigation-v0 --steps 300
 
 Reward-free adaptation retrains the actor-critic in imagination on the frozen reward head, so what
 it learns depends on how that head ranks behaviours on the broken robot. The shipped agent acts

@@ -1,10 +1,10 @@
 """How close a screwdriving agent's actor is to the scripted screwdriver it is shown, and how near
 the socket its own actions bring the tool.
 
-    python examples/diagnose_screwdriving.py examples/checkpoints/Screwdriving-v0.zip
+    python -m experiments.diagnose_screwdriving examples/checkpoints/Screwdriving-v0.zip
 
 Two runs on the same ``--worlds`` randomised worlds (seed 12345, the evaluation worlds of
-``pretrain.py``), in the examples' envs (``examples/tasks.make_env``):
+``pretrain.py``), in the examples' envs (``experiments/tasks.make_env``):
 
 - *teacher-forced*: the scripted screwdriver acts; the agent's posterior follows the observations
   and the scripted actions, and its deterministic action is compared with the scripted one at

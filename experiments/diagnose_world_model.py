@@ -1,10 +1,10 @@
 """Open-loop prediction error of a pre-trained world model on the broken robot, before and after
 reward-free adaptation.
 
-    python examples/diagnose_world_model.py                        # shipped orbital agent, cpu protocol
-    python examples/diagnose_world_model.py --freeze anchored \
+    python -m experiments.diagnose_world_model                        # shipped orbital agent, cpu protocol
+    python -m experiments.diagnose_world_model --freeze anchored \
         --out docs/results/world_model/OrbitalNavigation-v0_anchored  # KL + reconstruction (ours)
-    python examples/diagnose_world_model.py --preset quick --context 5 --horizon 10 --every 100  # PointReach
+    python -m experiments.diagnose_world_model --preset quick --context 5 --horizon 10 --every 100  # PointReach
 
 Real trajectories are recorded once with the pre-trained policy on the nominal and on the broken
 robot (nominal physics, fixed seed); the world model observes ``--context`` steps of each and

@@ -4,8 +4,8 @@ Two paths are timed with random actions, counting observations, rewards and auto
 ``step_torch`` (tensors stay on the sim device: the simulation alone) and ``step`` (SB3's numpy
 boundary, with per-world infos). Prints one table row per world count.
 
-    python examples/env_benchmark.py --env OrbitalNavigation-v0 --device cpu --worlds 1 64 512
-    python examples/env_benchmark.py --env OrbitalNavigation-v0 --device cuda --worlds 1 512 4096 16384 65536
+    python -m experiments.env_benchmark --env OrbitalNavigation-v0 --device cpu --worlds 1 64 512
+    python -m experiments.env_benchmark --env OrbitalNavigation-v0 --device cuda --worlds 1 512 4096 16384 65536
 """
 
 from __future__ import annotations

@@ -1,11 +1,11 @@
 """Learnability check and failure-aware reference: SB3 PPO on a Newton task on the CPU, scored like
 every agent here, on the nominal and on the broken robot.
 
-    OMP_NUM_THREADS=1 python examples/ppo_baseline.py --steps 1000000 --threads 1
-    OMP_NUM_THREADS=1 python examples/ppo_baseline.py --task PlanetaryTraversal-v0 --steps 1000000
-    OMP_NUM_THREADS=1 python examples/ppo_baseline.py --broken --option "target_step=(0.02, 0.08)"
+    OMP_NUM_THREADS=1 python -m experiments.ppo_baseline --steps 1000000 --threads 1
+    OMP_NUM_THREADS=1 python -m experiments.ppo_baseline --task PlanetaryTraversal-v0 --steps 1000000
+    OMP_NUM_THREADS=1 python -m experiments.ppo_baseline --broken --option "target_step=(0.02, 0.08)"
 
-The envs are the examples' (``examples/tasks.make_env``: each task's ``TASK_OPTIONS`` and reward
+The envs are the examples' (``experiments/tasks.make_env``: each task's ``TASK_OPTIONS`` and reward
 scale), so PPO sees the tasks as the DreamerV3 runs of ``pretrain.py`` do; ``--option KEY=VALUE``
 overrides a task option (the value is a Python literal). ``--broken`` trains on the robot with the
 task's failure: the failure-aware reference, which shows whether the failure can be recovered.

@@ -74,7 +74,7 @@ QUICK = Protocol(
 #:   - learning rate 3e-4 with the recipe's 1000-update warm-up instead of 4e-5: a CPU run makes
 #:     tens of thousands of updates, not the paper's ~600 K.
 #:   - ``actor_max_std=0.4`` instead of 1.0: the actor starts at std 0.36 instead of 0.89, so early
-#:     thrust commands rarely saturate (the setting PPO needed too, ``examples/ppo_baseline.py``);
+#:     thrust commands rarely saturate (the setting PPO needed too, ``experiments/ppo_baseline.py``);
 #:     with the recipe's bound the craft tumbles away and the replay holds little tracking.
 #:   - compiled loops (``compile=True``), about 20% faster on the CPU after a minute of compiling.
 #: Adaptation, on one broken world: 10 minutes of interaction instead of 60, at ratio 128 instead
@@ -93,9 +93,9 @@ QUICK = Protocol(
 #:     parked rover earns 0.64). The scripted screwdriver, whose tip must stay inside a 0.5 mm
 #:     alignment window, seats 0.98 of the bolt travel in the examples' envs (10 Hz, 1 cm per
 #:     unit action), 0.97 under noise of std 0.001 and 0.13 under 0.01 (8 worlds, ``python
-#:     examples/scripted_screwdriver.py --seconds 15 --decimation 50 --action-scale 0.01
+#:     -m experiments.scripted_screwdriver --seconds 15 --decimation 50 --action-scale 0.01
 #:     --action-noise 0.01 --worlds 8 --seed 12345``).
-#:   - the first 48 K env steps are the scripted controller's (``examples/task_baselines.py``;
+#:   - the first 48 K env steps are the scripted controller's (``experiments/task_baselines.py``;
 #:     traversal's and orbital navigation's with noise 0.05, which costs them nothing), trained on
 #:     at the usual ratio: the replay then holds states a competent policy reaches, which an agent
 #:     exploring from scratch reached in none of the tasks within 260 K steps (traversal parks:

@@ -1,8 +1,8 @@
 """Reproduce the paper's comparison: agents x tasks x seeds, progress against interaction time.
 
-    python examples/reproduce_paper.py --preset quick                                  # PointReach, CPU
-    python examples/reproduce_paper.py --preset cpu --tasks OrbitalNavigation-v0        # shipped agent, CPU
-    python examples/reproduce_paper.py --preset paper --device cuda                     # the three Newton tasks
+    python -m experiments.reproduce_paper --preset quick                                  # PointReach, CPU
+    python -m experiments.reproduce_paper --preset cpu --tasks OrbitalNavigation-v0        # shipped agent, CPU
+    python -m experiments.reproduce_paper --preset paper --device cuda                     # the three Newton tasks
 
 Agents, as in the paper's Figure 3, all on one broken world with nominal physics:
 

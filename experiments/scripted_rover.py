@@ -7,7 +7,7 @@ line. On the nominal rover it tracks the line across the obstacle course; with t
 seized (steer at 20 deg, drive stopped) it drags that wheel, slows down and veers, so its progress
 drops. Progress is the episode's final value, as ``sb3_dreamer.evaluation`` scores it.
 
-    python examples/scripted_rover.py --worlds 16 --seconds 120
+    python -m experiments.scripted_rover --worlds 16 --seconds 120
 """
 
 from __future__ import annotations

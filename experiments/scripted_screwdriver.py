@@ -9,8 +9,8 @@ Told the bend (``bend=`` the task's ``MountMisalignment``, the failure-aware ref
 the real tip instead: the tip sits at a fixed offset and rotation from the nominal TCP, so it
 commands the nominal TCP that puts the real tip over the socket with the real tool axis down.
 
-    python examples/scripted_screwdriver.py --worlds 4 --seconds 6
-    python examples/scripted_screwdriver.py --seconds 15 --decimation 50 --action-scale 0.01 --action-noise 0.01
+    python -m experiments.scripted_screwdriver --worlds 4 --seconds 6
+    python -m experiments.scripted_screwdriver --seconds 15 --decimation 50 --action-scale 0.01 --action-noise 0.01
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ Told which thrusters failed (``failed=(0, 1, 2)``, the failure-aware reference),
 working thrusters for the wrench the pairs would have given: the commands in [0, 1] whose body
 wrench is nearest it in least squares.
 
-    python examples/scripted_spacecraft.py --worlds 16
+    python -m experiments.scripted_spacecraft --worlds 16
 """
 
 from __future__ import annotations

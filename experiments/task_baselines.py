@@ -2,13 +2,13 @@
 controller on the nominal and on the degraded robot, and the failure-aware reference on the
 degraded robot.
 
-    python examples/task_baselines.py                      # 16 worlds, about 5 minutes on one CPU core
-    python examples/task_baselines.py --worlds 4           # a quick look
+    python -m experiments.task_baselines                      # 16 worlds, about 5 minutes on one CPU core
+    python -m experiments.task_baselines --worlds 4           # a quick look
 
 Every score is the mean episode progress as ``sb3_dreamer.evaluation.evaluate_progress`` scores it
 (``info["episode"]["progress"]``: the mean of per-step progress for orbital navigation, the final
 value for traversal and screwdriving), over ``--worlds`` randomised worlds x one episode each, in
-the examples' envs (``examples/tasks.TASK_OPTIONS``, as the agents see them; ``--option`` overrides
+the examples' envs (``experiments/tasks.TASK_OPTIONS``, as the agents see them; ``--option`` overrides
 one). The five policies of a task run on the same worlds: each gets a fresh env with the same
 seed, so the same physics draws and start states (the degraded runs add the task's failure).
 
@@ -196,7 +196,7 @@ def reference_returns(task_id: str, worlds: int, seed: int, noise: tuple[float, 
 
 def markdown(results: dict[str, dict[str, float]], worlds: int) -> str:
     lines = [(f"Mean episode progress, {worlds} randomised worlds x one episode, same worlds per row "
-              "(`python examples/task_baselines.py`)."), "",
+              "(`python -m experiments.task_baselines`)."), "",
              "| task | zero action | random action | scripted, nominal | scripted, degraded "
              "| failure-aware, degraded |",
              "|---|---|---|---|---|---|"]

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
+from experiments.toy import PointReach
 from sb3_dreamer import DreamerV3, presets
-from tests.toy_envs import PointReach
 
 # Tiny models are launch-bound: one intra-op thread avoids spin-waiting on the 2-core CI machine.
 torch.set_num_threads(1)

@@ -19,11 +19,11 @@ import traceback
 
 import torch
 
+from experiments.toy import PointReach
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.checkpoint import CheckpointEvery, RunFolder
 from sb3_dreamer.dreamer import REPLAY_FORMAT
 from tests.conftest import TEST_KWARGS
-from tests.toy_envs import PointReach
 
 #: The tests' model at a sixteenth of an update per step, so a busy CI machine still makes steps.
 KWARGS = {**TEST_KWARGS, "train_ratio": 16.0}

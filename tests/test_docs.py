@@ -85,7 +85,7 @@ def _exists(path: Path) -> bool:
         return bool(glob.glob(str(path)))
     if path.exists():
         return True
-    # ``examples/tasks.TASK_OPTIONS``: an attribute of a module.
+    # ``experiments/tasks.TASK_OPTIONS``: an attribute of a module.
     module, _, attribute = path.name.rpartition(".")
     return bool(module) and attribute.isidentifier() and (path.parent / f"{module}.py").exists()
 
@@ -154,7 +154,7 @@ def test_the_checker_finds_paths_and_links():
     page = DOCS / "results" / "pretraining.md"
     assert "../../examples/checkpoints/README.md" in _links(page)
     assert "docs/results/pretraining/pretrain_Screwdriving-v0_cpu.csv" in _code_paths(page)
-    assert "examples/tasks.py" in _code_paths(page)
-    assert _exists(ROOT / "examples/tasks.TASK_OPTIONS") and not _exists(ROOT / "docs/nothing.md")
+    assert "experiments/tasks.py" in _code_paths(page)
+    assert _exists(ROOT / "experiments/tasks.TASK_OPTIONS") and not _exists(ROOT / "docs/nothing.md")
     assert "on-the-pointreach-toy" in _slugs(DOCS / "results" / "paper_comparison.md")
     assert "../newton_tasks.md#reference-scores" in _links(DOCS / "results" / "README.md", anchors=True)

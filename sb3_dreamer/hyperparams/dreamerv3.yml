@@ -22,7 +22,7 @@ Pendulum-v1: &cpu_gym
 CartPole-v1:
   <<: *cpu_gym
 
-# The three Newton tasks: the model of the cpu protocol (examples/protocol.py): size1m widths,
+# The three Newton tasks: the model of the cpu protocol (experiments/protocol.py): size1m widths,
 # batch 8 x 32 imagining from the last 8 states, 32 worlds at ratio 16, learning rate 3e-4,
 # actor_max_std 0.4, compiled loops. Through the Zoo each world is its own one-world env in a
 # DummyVecEnv; examples/pretrain.py --preset cpu steps all 32 in one NewtonVecEnv instead.

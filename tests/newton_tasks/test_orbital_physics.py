@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+from experiments import scripted_spacecraft as spacecraft
+from experiments import task_baselines
 from newton_tasks import make_vec_env
-from tests.example_scripts import load_example
 
 # TASKS.md section 2, written out independently of newton_tasks.robots.spacecraft
 CORNERS = {0: (0.15, 0.15, 0.15), 3: (0.15, -0.15, -0.15), 6: (-0.15, 0.15, -0.15), 9: (-0.15, -0.15, 0.15)}
@@ -219,10 +219,7 @@ def test_observations_let_a_scripted_controller_track_the_target_until_thrusters
 
 
 def test_task_baselines_prints_one_line_per_task(monkeypatch, capsys, tmp_path):
-    """``examples/task_baselines.py`` on orbital navigation (4 worlds): its last line, its table, its order."""
-    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[2] / "examples"))
-    import task_baselines
-
+    """``experiments/task_baselines.py`` on orbital navigation (4 worlds): its last line, its table, its order."""
     monkeypatch.setattr("sys.argv", ["task_baselines.py", "--tasks", "OrbitalNavigation-v0", "--worlds", "4",
                                      "--out", str(tmp_path / "table.md")])
     task_baselines.main()
@@ -262,7 +259,6 @@ def test_tracking_the_attitude_scales_progress_by_the_attitude_precision():
 def test_thrust_allocation_reproduces_a_reachable_wrench_without_the_failed_thrusters():
     """``scripted_spacecraft.allocate``: a wrench made by the nine working thrusters is found again,
     with the failed three at zero and every command in [0, 1]."""
-    spacecraft = load_example("scripted_spacecraft")
     working = np.ones(12)
     working[[0, 1, 2]] = 0.0
     commands = np.random.default_rng(0).uniform(0.0, 1.0, (64, 12)) * working
@@ -273,6 +269,5 @@ def test_thrust_allocation_reproduces_a_reachable_wrench_without_the_failed_thru
 
 
 def test_a_spacecraft_told_of_bad_thrusters_refuses_unknown_ones():
-    spacecraft = load_example("scripted_spacecraft")
     with pytest.raises(ValueError, match=r"failed thrusters must be in 0-11, got \(12,\)"):
         spacecraft.ScriptedSpacecraft(failed=(12,))

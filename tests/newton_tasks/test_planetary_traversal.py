@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
+from experiments import scripted_rover
 from newton_tasks import make_vec_env
 from newton_tasks.robots import rover
 from newton_tasks.tasks.planetary_traversal import SEIZED_STEER_ANGLE, PlanetaryTraversalConfig
 from newton_tasks.terrain import FEATURES, TerrainConfig, generate_course
-from tests.example_scripts import load_example
 
 TASK = "PlanetaryTraversal-v0"
 WHEEL_SPEED_PER_ACTION = 1.5708
@@ -223,11 +223,10 @@ SCRIPTED_STEPS = 750  # 30 s
 
 
 def test_scripted_controller_solves_and_failure_hurts():
-    scripted = load_example("scripted_rover")
     env = make_vec_env(TASK, num_envs=16, device="cpu", seed=11, proprio="joints")
     failed = np.arange(16) >= 8
     env.set_degradation("wheel_failure", worlds=np.flatnonzero(failed))
-    _, per_world = scripted.run_episode(env, scripted.ScriptedRover(), SCRIPTED_STEPS)
+    _, per_world = scripted_rover.run_episode(env, scripted_rover.ScriptedRover(), SCRIPTED_STEPS)
     env.close()
     nominal, degraded = per_world[~failed].mean(), per_world[failed].mean()
     assert nominal >= 0.8, nominal

@@ -10,17 +10,16 @@ import pytest
 import warp as wp
 from gymnasium.utils.env_checker import check_env
 
+from experiments import scripted_screwdriver as scripted
 from newton_tasks import make_vec_env
 from newton_tasks.robots import arm
 from newton_tasks.screw_thread import ScrewSpec
-from tests.example_scripts import load_example
 
 TASK = "Screwdriving-v0"
 PITCH = 1.25e-3
 BIT_COORD = arm.ARM_DOF
 
 
-scripted = load_example("scripted_screwdriver")
 
 
 def bit_angle(env) -> np.ndarray:
@@ -253,7 +252,7 @@ def test_ik_tracks_a_relative_pose_command_within_1mm(twin_env):
     action = np.array([[0.3, -0.2, 0.25, 0.2, -0.3, 0.1, 1.0]] * 2, dtype=np.float32)
     twin_env.step(action)
     for _ in range(100):
-        obs, _, _, _ = twin_env.step([*np.zeros((2, 7), np.float32), 0, 0, 0, 0, 0, 0, 1])
+        obs, _, _, _ = twin_env.step(np.zeros((2, 7), np.float32) + np.array([0, 0, 0, 0, 0, 0, 1]))
     goal_pos = start[0:3] + 0.1 * action[0, 0:3]
     start_rot = scripted.rot6d_to_matrix(start[None, 3:9])[0]
     goal_rot = scripted.rotvec_to_matrix(0.1 * action[:1, 3:6].astype(np.float64))[0] @ start_rot

@@ -1,18 +1,15 @@
-"""examples/ppo_baseline.py: task options reach the env, the policy is scored on both robots, and
+"""experiments/ppo_baseline.py: task options reach the env, the policy is scored on both robots, and
 bad arguments are refused (no learning asserted: a short run only)."""
 
 from __future__ import annotations
 
 import csv
-import pathlib
-import sys
 
 import pytest
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "examples"))
-import ppo_baseline
-from cli import task_option
-from tasks import make_env
+from experiments import ppo_baseline
+from experiments.cli import task_option
+from experiments.tasks import make_env
 
 
 def test_task_options_are_python_literals_and_reach_the_env():
@@ -52,7 +49,7 @@ def test_non_positive_counts_are_refused(capsys):
 
 
 def test_task_baselines_pass_their_options_to_every_env(monkeypatch):
-    import task_baselines
+    from experiments import task_baselines
 
     seen = []
 

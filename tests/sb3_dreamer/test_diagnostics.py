@@ -2,20 +2,19 @@
 
 from __future__ import annotations
 
-import pathlib
-
 import numpy as np
 import pytest
 import torch
 from stable_baselines3.common.logger import KVWriter, Logger
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from experiments.adaptation import CHECKPOINTS
+from experiments.toy import PointReach
 from sb3_dreamer import DreamerV3, presets
 from sb3_dreamer.diagnostics import OpenLoopCallback, Trajectories, collect_trajectories, open_loop_prediction
 from tests.conftest import TEST_KWARGS
-from tests.toy_envs import PointReach
 
-CHECKPOINT = pathlib.Path(__file__).resolve().parents[1] / "examples" / "checkpoints" / "PointReach.zip"
+CHECKPOINT = CHECKPOINTS / "PointReach.zip"
 CONTEXT, HORIZON = 5, 10
 
 

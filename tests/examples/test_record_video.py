@@ -5,18 +5,16 @@ A toy env that draws its point stands in for the Newton tasks, whose renderer co
 
 from __future__ import annotations
 
-import pathlib
-import sys
-
 import numpy as np
 import pytest
 from PIL import Image
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from tests.toy_envs import PointReach
+from experiments.toy import PointReach
+from tests.example_scripts import load_example
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "examples"))
-from record_video import LABEL_HEIGHT, record, write
+record_video = load_example("record_video")
+LABEL_HEIGHT, record, write = record_video.LABEL_HEIGHT, record_video.record, record_video.write
 
 
 class DrawnPointReach(PointReach):
@@ -63,3 +61,10 @@ def test_mp4_and_bad_input(tmp_path):
         record({"toy": DummyVecEnv([DrawnPointReach])}, {"other": Push(0.0)}, steps=1, stride=1)
     pytest.importorskip("imageio_ffmpeg")
     assert write(frames, tmp_path / "video.mp4", fps=5).stat().st_size > 0
+
+
+def test_record_video_has_help(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        record_video.main(["--help"])
+    assert exit_.value.code == 0
+    assert "--task" in capsys.readouterr().out

@@ -13,9 +13,10 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper
 
+from experiments.toy import PointReach
 from sb3_dreamer import DreamerV3
 from tests.conftest import TEST_KWARGS
-from tests.toy_envs import ChooseSide, PointReach
+from tests.toy_envs import ChooseSide
 
 
 def _rollout_actions(model, env, steps=15):

@@ -5,8 +5,8 @@ import pytest
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 
+from experiments.toy import PointReach
 from sb3_dreamer import DreamerV3, presets
-from tests.toy_envs import PointReach
 
 
 def _random_return(episodes: int = 20) -> float:

@@ -3,33 +3,27 @@ score above doing nothing on its nominal robot, and adapt reward-free on the bro
 
 from __future__ import annotations
 
-import pathlib
-import sys
-
 import numpy as np
 import pytest
 import torch
 
+from experiments.adaptation import CHECKPOINTS
+from experiments.task_baselines import TASKS, reference_scores
+from experiments.tasks import make_env
+from newton_tasks import make_vec_env
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.adaptation import FreezePolicy, UpdateCounter
 from sb3_dreamer.evaluation import evaluate_progress
-from tests.test_adaptation import PoisonedRewards
-
-EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
-sys.path.insert(0, str(EXAMPLES))
-from task_baselines import TASKS, reference_scores  # noqa: E402
-from tasks import make_env  # noqa: E402
-
-from newton_tasks import make_vec_env  # noqa: E402
+from tests.sb3_dreamer.test_adaptation import PoisonedRewards
 
 WORLDS, SEED = 4, 2024
-SHIPPED = [task for task in TASKS if (EXAMPLES / "checkpoints" / f"{task}.zip").exists()]
+SHIPPED = [task for task in TASKS if (CHECKPOINTS / f"{task}.zip").exists()]
 
 
 @pytest.mark.parametrize("task", SHIPPED)
 def test_shipped_agent_beats_zero_action_on_the_nominal_robot(task):
     env = make_env(task, broken=False, num_envs=WORLDS, seed=SEED, device="cpu")  # the examples' task options
-    model = DreamerV3.load(EXAMPLES / "checkpoints" / f"{task}.zip", env=env, device="cpu")  # checks the spaces
+    model = DreamerV3.load(CHECKPOINTS / f"{task}.zip", env=env, device="cpu")  # checks the spaces
     assert model.observation_space == env.observation_space and model.action_space == env.action_space
     agent = float(np.mean(evaluate_progress(model, env, n_episodes=WORLDS, deterministic=True)))
     zero = reference_scores(task, WORLDS, SEED, names=("zero",))["zero"]
@@ -42,7 +36,7 @@ def test_reward_free_adaptation_of_the_shipped_orbital_agent_reads_no_reward_and
     with rewards that raise if read; only the paper's two parts move, the rest stays bit-identical."""
     env = PoisonedRewards(make_vec_env("OrbitalNavigation-v0", num_envs=1, device="cpu", seed=SEED, randomize=False,
                                        degradation="thruster_failure"), raising=True)
-    model = DreamerV3.load(EXAMPLES / "checkpoints" / "OrbitalNavigation-v0.zip", env=env, device="cpu",
+    model = DreamerV3.load(CHECKPOINTS / "OrbitalNavigation-v0.zip", env=env, device="cpu",
                            compile=False, buffer_size=1_000)
     freeze = FreezePolicy.preset("dynamics")
     wm = model.policy.world_model

@@ -19,6 +19,7 @@ import torch.distributed as dist
 import torch.multiprocessing as mp
 from torch.overrides import TorchFunctionMode
 
+from experiments.toy import PointReach
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.distributed import (
     DataParallelDreamerV3,
@@ -27,7 +28,6 @@ from sb3_dreamer.distributed import (
     make_data_parallel,
 )
 from tests.conftest import TEST_KWARGS
-from tests.toy_envs import PointReach
 
 WORLD = 2
 GLOBAL_BATCH = TEST_KWARGS["batch_size"]

@@ -10,9 +10,9 @@ import pytest
 import torch
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from experiments.toy import PointReach
 from sb3_dreamer import DreamerV3
 from tests.conftest import TEST_KWARGS
-from tests.toy_envs import PointReach
 
 ACTION_LIMIT = 2.0
 """The env's action bound; the agent's actions are normalised to [-1, 1]."""

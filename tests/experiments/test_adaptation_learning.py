@@ -7,21 +7,15 @@ after another, so it is marked ``slow``: the README's second test command and CI
 
 from __future__ import annotations
 
-import pathlib
-import sys
-
 import numpy as np
 import pytest
 import torch
 
+from experiments.adaptation import CHECKPOINTS, adapt
+from experiments.protocol import QUICK
+from experiments.tasks import make_env
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.evaluation import evaluate_progress
-
-# The example scripts import their siblings by plain name, as they do when run.
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "examples"))
-from adapt import CHECKPOINTS, adapt
-from protocol import QUICK
-from tasks import make_env
 
 SEEDS = (0, 1)
 #: Evaluation episodes per agent, on one fixed set of targets.

@@ -1,14 +1,10 @@
-"""examples/benchmark_adaptation.py: one short run on the toy task reports consistent figures (no timing)."""
+"""experiments/benchmark_adaptation.py: one short run on the toy task reports consistent figures (no timing)."""
 
 from __future__ import annotations
 
-import pathlib
-import sys
-
 import pytest
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "examples"))
-import benchmark_adaptation
+from experiments import benchmark_adaptation
 
 
 class FakeClock:

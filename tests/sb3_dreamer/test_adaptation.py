@@ -1,9 +1,10 @@
-"""Reward-free adaptation and the privileged baseline: what trains, that no reward leaks in, that
-it works on a broken robot, and the progress tracking the paper's protocol is scored with."""
+"""Reward-free adaptation and the privileged baseline (``sb3_dreamer.adaptation`` through
+``DreamerV3.reward_free_adapt`` / ``adapt``): what trains, that no reward leaks in, minutes through
+the env's ``control_dt``, and the loop continuing a trained model. The progress tracking the
+paper's protocol is scored with: ``test_evaluation.py``."""
 
 from __future__ import annotations
 
-import importlib
 import pathlib
 
 import numpy as np
@@ -12,21 +13,15 @@ import torch
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnvWrapper
 
-from examples.tasks import PointReach as TimedPointReach
-from examples.tasks import ScaledReward, make_env
+from experiments.toy import PointReach
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.adaptation import FreezePolicy, UpdateCounter
 from sb3_dreamer.evaluation import (
     ProgressCallback,
-    ProgressTracker,
-    evaluate_progress,
-    track_progress,
 )
 from sb3_dreamer.world_model import WorldModel
-from tests.toy_envs import PointReach
+from tests.conftest import TEST_KWARGS
 
-EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
-CHECKPOINT = EXAMPLES / "checkpoints" / "PointReach.zip"
 #: Few enough steps for a quick test, enough for a dozen updates at one update per step.
 ADAPT = {"steps": 48, "train_ratio": 256.0, "world_model_lr": 1e-4}
 
@@ -263,165 +258,34 @@ def test_adaptation_replay_holds_the_window_not_the_pretraining_buffer(pretraine
 
 
 def test_minutes_become_steps_through_control_dt(pretrained_path):
-    model = _load(pretrained_path, TimedPointReach())
+    model = _load(pretrained_path, PointReach())
     progress = ProgressCallback()
-    model.reward_free_adapt(TimedPointReach(), minutes=0.1, train_ratio=64.0, callback=progress)
+    model.reward_free_adapt(PointReach(), minutes=0.1, train_ratio=64.0, callback=progress)
     assert progress.num_timesteps == 60  # 6 s of interaction at 10 Hz
     assert [e.steps for e in progress.tracker.episodes] == [20, 40, 60]
     np.testing.assert_allclose([e.minutes for e in progress.tracker.episodes], [2 / 60, 4 / 60, 6 / 60])
     with pytest.raises(ValueError, match="control_dt"):
-        model.reward_free_adapt(PointReach(), minutes=1.0)
+        model.reward_free_adapt(PointReach(control_dt=None), minutes=1.0)
 
 
-def test_tracker_scores_mean_progress_or_return():
-    tracker = ProgressTracker(n_envs=2, control_dt=0.5)
-    for step, (progress, done) in enumerate([((0.2, 1.0), (False, False)), ((0.4, 1.0), (True, False))], 1):
-        infos = [{"progress": p} for p in progress]
-        tracker.update(infos, np.zeros(2), np.array(done), step)
-    assert tracker.metric == "progress"
-    assert tracker.episodes[0].score == pytest.approx(0.3) and tracker.episodes[0].minutes == pytest.approx(1 / 60)
-    # The env's own episode statistic wins over the accumulated one.
-    tracker.update([{"progress": 0.0}, {"progress": 1.0, "episode": {"progress": 0.75}}], np.zeros(2),
-                   np.array([False, True]), 3)
-    assert tracker.scores()[-1] == 0.75
-
-    returns = ProgressTracker(n_envs=1, control_dt=None)
-    for step, reward in enumerate([1.0, 2.0, 3.0], 1):
-        returns.update([{}], np.array([reward]), np.array([step == 3]), step)
-    assert returns.metric == "return" and returns.scores().tolist() == [6.0] and np.isnan(returns.episodes[0].minutes)
-    with pytest.raises(ValueError, match="progress"):
-        returns.update([{}], np.array([np.nan]), np.array([True]), 4)
+class _GrabUpdater(BaseCallback):
+    def _on_step(self) -> bool:
+        self.updater = self.locals["updater"]
+        return True
 
 
-class StandStill:
-    """A fixed policy that never moves the point: an episode's progress is exactly exp(-|target|)."""
-
-    def __init__(self) -> None:
-        self.targets: list[float] = []
-
-    def predict(self, obs, state=None, episode_start=None, deterministic=False):
-        self.targets += [float(o[1]) for o, start in zip(obs, episode_start) if start]
-        return np.zeros((len(obs), 1), np.float32), state
-
-
-def test_evaluate_and_track_a_fixed_policy():
-    policy = StandStill()
-    scores = evaluate_progress(policy, TimedPointReach(), n_episodes=3)
-    np.testing.assert_allclose(scores, np.exp(-np.abs(policy.targets[:3])), rtol=1e-6)
-
-    policy = StandStill()
-    tracker = track_progress(policy, DummyVecEnv([TimedPointReach] * 2), minutes=0.1)
-    assert [e.steps for e in tracker.episodes] == [20, 20, 40, 40, 60, 60]
-    assert tracker.episodes[-1].minutes == pytest.approx(0.1)
-    # Targets are seen world by world at each episode start; the last two starts follow the last episodes.
-    np.testing.assert_allclose(tracker.scores(), np.exp(-np.abs(policy.targets[:6])), rtol=1e-6)
-
-
-@pytest.mark.parametrize("script", ["quickstart", "pretrain", "adapt", "reproduce_paper", "diagnose_world_model"])
-def test_examples_have_help(script, monkeypatch, capsys):
-    monkeypatch.syspath_prepend(str(EXAMPLES))
-    with pytest.raises(SystemExit) as exit_:
-        importlib.import_module(script).main(["--help"])
-    assert exit_.value.code == 0
-    assert "--preset" in capsys.readouterr().out
-
-
-def test_shipped_checkpoint_reaches_and_fails_when_broken():
-    """The examples start from this agent: good on the nominal robot, failing when its motor is
-    reversed. Measured: 0.803 +- 0.110 and 0.149 +- 0.049 over 30 episodes (standard errors 0.020
-    and 0.009), so the bounds sit 5 or more standard errors away."""
-    scores = {}
-    for broken in (False, True):
-        env = make_env("PointReach", broken=broken, seed=1000, randomize=False)
-        scores[broken] = evaluate_progress(DreamerV3.load(CHECKPOINT, env=env), env, 30).mean()
-    assert scores[False] > 0.7 and scores[True] < 0.3, scores
-
-
-def test_scaled_reward_multiplies_what_the_agent_sees_and_keeps_the_task_return():
-    base = DummyVecEnv([TimedPointReach, TimedPointReach])
-    scaled = ScaledReward(DummyVecEnv([TimedPointReach, TimedPointReach]), 750.0)
-    base.seed(3), scaled.seed(3)
-    base.reset(), scaled.reset()
-    actions = np.zeros((2, 1), np.float32)
-    for _ in range(3):
-        _, reward, _, _ = base.step(actions)
-        _, scaled_reward, _, _ = scaled.step(actions)
-        np.testing.assert_allclose(scaled_reward, 750.0 * reward, rtol=1e-6)
-    assert scaled.get_attr("control_dt")[0] == TimedPointReach.control_dt
-    for bad in (0.0, -1.0, float("nan")):
-        with pytest.raises(ValueError, match="reward scale"):
-            ScaledReward(base, bad)
-
-
-def test_reproduce_paper_keeps_finished_parts_and_scores_recovery(tmp_path, monkeypatch):
-    monkeypatch.syspath_prepend(str(EXAMPLES))
-    reproduce = importlib.import_module("reproduce_paper")
-    calls = []
-
-    def make() -> dict:
-        calls.append(1)
-        return {"minutes": [1.0], "progress": [0.5], "final": [0.5, 0.7]}
-
-    part = tmp_path / "parts" / "Task_agent_seed0.json"
-    first = reproduce.cached(part, make)
-    assert reproduce.cached(part, make) == first and len(calls) == 1, "a finished part must not run again"
-
-    final = {"zero-shot": {0: 0.2, 1: 0.4, 2: 0.3, 3: 0.5}, "privileged": {0: 0.6, 1: 0.8, 3: 0.52},
-             "reward-free": {0: 0.4, 1: 0.4, 3: 0.3}}
-    fractions = reproduce.recovery(final, "reward-free")  # seed 2 unfinished; on seed 3 the failure barely hurts
-    assert fractions.keys() == {0, 1, 3} and fractions[0] == pytest.approx(0.5) and fractions[1] == pytest.approx(0.0)
-    assert np.isnan(fractions[3])
-    results = {agent: {s: {"final": [v]} for s, v in by_seed.items()} for agent, by_seed in final.items()}
-    lines = "\n".join(reproduce.summarize("OrbitalNavigation-v0", results))
-    assert "recovery of reward-free, \"dynamics\" (paper): 0.25 of the privileged gain" in lines
-    assert "| zero-shot | 4 | 0.350 +- 0.112 |" in lines
-
-
-@pytest.mark.parametrize("agent, freeze, anchor", [("reward-free", "dynamics", 0.0),
-                                                    ("reward-free-anchored", "anchored", 0.0),
-                                                    ("reward-free-policy-anchor", "dynamics", 10.0),
-                                                    ("reward-free-anchored-policy-anchor", "anchored", 10.0),
-                                                    ("privileged", "all", 0.0)])
-def test_reproduce_paper_agents_adapt_with_their_freeze_and_anchor(agent, freeze, anchor, monkeypatch):
-    """Each adapting agent of the comparison reaches ``adapt`` with its own freeze, and only the
-    policy-anchored one with the protocol's anchor weight."""
-    monkeypatch.syspath_prepend(str(EXAMPLES))
-    reproduce = importlib.import_module("reproduce_paper")
-    protocol = reproduce.PROTOCOLS["quick"]
-    calls = []
-
-    def fake_adapt(model, env, protocol_, mode, freeze=None, policy_anchor=0.0):
-        calls.append((mode, freeze, policy_anchor))
-        progress = ProgressCallback()
-        progress.tracker = ProgressTracker(1, 0.1)
-        return progress
-
-    monkeypatch.setattr(reproduce, "load_for_adaptation", lambda *args: (None, None))
-    monkeypatch.setattr(reproduce, "adapt", fake_adapt)
-    monkeypatch.setattr(reproduce, "evaluation_env", lambda *args: None)
-    monkeypatch.setattr(reproduce, "evaluate_progress", lambda model, env, episodes: np.full(episodes, 0.5))
-    result = reproduce.run_agent(protocol, "PointReach", CHECKPOINT, 0, agent, "cpu", 2)
-    mode = "privileged" if agent == "privileged" else "reward-free"
-    assert calls == [(mode, freeze, anchor)] and protocol.policy_anchor == 10.0
-    assert result["final"] == [0.5, 0.5]
-
-
-def test_reproduce_paper_reports_every_finished_part_whichever_run_made_it(tmp_path, monkeypatch, capsys):
-    """A run of one task or agent must not drop the others' rows from the CSVs (it used to write only
-    its own), and seeds sort numerically."""
-    monkeypatch.syspath_prepend(str(EXAMPLES))
-    reproduce = importlib.import_module("reproduce_paper")
-    with pytest.raises(SystemExit, match="no finished parts"):
-        reproduce.main(["--preset", "quick", "--out", str(tmp_path), "--report"])
-    part = {"minutes": [0.5, 1.0], "progress": [0.4, 0.6], "final": [0.5, 0.7], "wall_s": 1.0}
-    for name in ("PointReach_nominal_seed0", "PointReach_reward-free_seed10", "PointReach_reward-free_seed2",
-                 "PointReach_reward-free-anchored_seed0", "OrbitalNavigation-v0_zero-shot_seed1"):
-        reproduce.cached(tmp_path / "parts" / f"{name}.json", lambda: part)
-    results = reproduce.finished_parts(tmp_path)
-    assert set(results) == {"OrbitalNavigation-v0", "PointReach"}
-    assert list(results["PointReach"]) == ["nominal", "reward-free", "reward-free-anchored"]
-    assert list(results["PointReach"]["reward-free"]) == [2, 10]
-    reproduce.main(["--preset", "quick", "--tasks", "PointReach", "--out", str(tmp_path), "--report"])
-    summary = (tmp_path / "summary.csv").read_text()
-    assert "OrbitalNavigation-v0,zero-shot,1" in summary and "PointReach,reward-free,10" in summary
-    assert (tmp_path / "progress_OrbitalNavigation-v0.png").exists()
+def test_adaptation_trains_from_the_first_sequence_and_keeps_the_moments():
+    """The adaptation loop continues a trained model: no prefill wait, optimiser moments carried over."""
+    model = DreamerV3("MlpPolicy", PointReach(), seed=0, **TEST_KWARGS)
+    model.learn(150)
+    pretrained_steps = {p: model.policy.optimizer.state[p]["step"].item() for p in model.policy.actor.parameters()}
+    model.learning_starts = 10**9  # a pre-training prefill must not delay adaptation
+    grab, updates = _GrabUpdater(), UpdateCounter()
+    before = model._n_updates
+    model.adapt(PointReach(gain=-0.3), steps=80, train_ratio=64.0, callback=[grab, updates])
+    # 80 - 32 steps after the first full sequence at ratio 64 / (8 x 32): about 12 updates
+    assert updates.updates >= 10 and model._n_updates == before
+    state = grab.updater.optimizer.state
+    for param, steps in pretrained_steps.items():
+        assert state[param]["step"].item() > steps  # continued from pre-training, not restarted
+    assert all(torch.isfinite(p).all() for p in model.policy.parameters())

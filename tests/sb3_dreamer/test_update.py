@@ -6,9 +6,9 @@ import functools
 import pytest
 import torch
 
+from experiments.toy import PointReach
 from sb3_dreamer import DreamerV3
 from tests.conftest import TEST_KWARGS
-from tests.toy_envs import PointReach
 
 
 def _trained(compile: bool) -> DreamerV3:

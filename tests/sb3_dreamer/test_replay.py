@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 import torch
 
+from experiments.toy import PointReach
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.replay import SequenceReplay
 from tests.conftest import TEST_KWARGS
-from tests.toy_envs import PointReach
 
 
 def make_replay(capacity=20, n_envs=2, with_reward=True):

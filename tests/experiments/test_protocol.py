@@ -4,18 +4,14 @@ every example runs with, and the scripted demonstrators that start traversal and
 from __future__ import annotations
 
 import dataclasses
-import pathlib
-import sys
 
 import numpy as np
 import pytest
 
-EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
-sys.path.insert(0, str(EXAMPLES))
-from protocol import CPU  # noqa: E402
-from scripted_screwdriver import ScriptedScrewdriver, rotvec_to_matrix  # noqa: E402
-from task_baselines import demonstrator, noisy_policy, zero_policy  # noqa: E402
-from tasks import OBSERVATION_SCALES, TASK_OPTIONS, ScaledObservation, in_task_units, make_env  # noqa: E402
+from experiments.protocol import CPU
+from experiments.scripted_screwdriver import ScriptedScrewdriver, rotvec_to_matrix
+from experiments.task_baselines import demonstrator, noisy_policy, zero_policy
+from experiments.tasks import OBSERVATION_SCALES, TASK_OPTIONS, ScaledObservation, in_task_units, make_env
 
 
 def test_model_for_puts_the_task_config_over_the_protocols():
@@ -82,8 +78,7 @@ def test_pretrain_starts_with_the_scripted_demonstrations_then_lets_the_actor_ac
     """The first ``demonstrations`` steps in the replay are the scripted screwdriver's (its bit
     command is always exactly +-1), the rest the actor's; the run's settings record both, and a
     run resumed without its replay is shown the controller again."""
-    from pretrain import pretrain
-
+    from experiments.pretraining import pretrain
     from sb3_dreamer.checkpoint import RunFolder
 
     protocol = dataclasses.replace(
@@ -179,8 +174,7 @@ def test_in_task_units_leaves_a_demonstrator_alone_where_nothing_is_scaled():
 def test_pretrain_task_options_reach_the_env_and_are_part_of_the_runs_settings(tmp_path):
     """``--option`` values train the env, are stored as the run folder's JSON holds them, resume
     the run when given again, and refuse to resume it when they differ."""
-    from pretrain import pretrain
-
+    from experiments.pretraining import pretrain
     from sb3_dreamer.checkpoint import RunFolder
 
     protocol = dataclasses.replace(

@@ -1,14 +1,12 @@
-"""examples/benchmark_peer.py: its options and the check that --peer holds a r2dreamer source (no timing)."""
+"""experiments/benchmark_peer.py: its options and the check that --peer holds a r2dreamer source (no timing)."""
 
 from __future__ import annotations
 
 import pathlib
-import sys
 
 import pytest
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "examples"))
-import benchmark_peer
+from experiments import benchmark_peer
 
 
 def _fake_peer(root: pathlib.Path) -> pathlib.Path:

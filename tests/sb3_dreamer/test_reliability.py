@@ -16,11 +16,11 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.logger import configure
 
-from examples.tasks import make_env
+from experiments.tasks import make_env
+from experiments.toy import PointReach
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.adaptation import FreezePolicy
 from tests.conftest import TEST_KWARGS
-from tests.toy_envs import PointReach
 
 
 @pytest.fixture(scope="module")

@@ -1,15 +1,14 @@
-"""The examples' diagnostics: ``diagnose_reward.py`` (the frozen reward head beside the real reward) on
-the shipped PointReach agent, ``diagnose_screwdriving.py`` on an untrained screwdriving agent."""
+"""The diagnostic scripts: ``experiments.diagnose_reward`` (the frozen reward head beside the real
+reward) on the shipped PointReach agent, ``experiments.diagnose_screwdriving`` on an untrained
+screwdriving agent, and ``experiments.diagnose_world_model``'s options. The library's diagnostics
+(``sb3_dreamer.diagnostics``) are tested in ``tests/sb3_dreamer/test_diagnostics.py``."""
 
 from __future__ import annotations
 
-import pathlib
-import sys
+import pytest
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "examples"))
-
-from adapt import CHECKPOINTS
-from diagnose_reward import reward_reading
+from experiments.adaptation import CHECKPOINTS
+from experiments.diagnose_reward import reward_reading
 
 
 def test_reward_head_reading_tracks_the_nominal_robot_and_shows_the_broken_one():
@@ -23,19 +22,10 @@ def test_reward_head_reading_tracks_the_nominal_robot_and_shows_the_broken_one()
     assert broken["reward"] < still["reward"] - 1.0 and broken["progress"] < 0.2  # it drives away
 
 
-def test_adaptation_env_is_the_broken_robot_unless_asked_for_the_nominal_one():
-    from adapt import adaptation_env
-
-    for broken, gain in ((True, -0.3), (False, 0.3)):
-        env = adaptation_env("PointReach", seed=0, broken=broken)
-        assert env.num_envs == 1 and env.get_attr("gain")[0] == gain and not env.get_attr("randomize")[0]
-
-
 def test_screwdriving_diagnosis_compares_the_actor_with_the_scripted_screwdriver():
-    from diagnose_screwdriving import TASK, closed_loop, teacher_forced_gap
-    from pretrain import policy_for
-    from tasks import make_env
-
+    from experiments.diagnose_screwdriving import TASK, closed_loop, teacher_forced_gap
+    from experiments.pretraining import policy_for
+    from experiments.tasks import make_env
     from sb3_dreamer import DreamerV3, presets
 
     env = make_env(TASK, broken=False, num_envs=1, seed=0)
@@ -46,3 +36,12 @@ def test_screwdriving_diagnosis_compares_the_actor_with_the_scripted_screwdriver
     distance, progress = closed_loop(model, worlds=1, times=(0, 148))
     assert distance.shape == (2,) and (distance > 0.0).all() and progress.tolist() == [0.0]  # untrained
     env.close()
+
+
+def test_diagnose_world_model_has_help(capsys):
+    from experiments import diagnose_world_model
+
+    with pytest.raises(SystemExit) as exit_:
+        diagnose_world_model.main(["--help"])
+    assert exit_.value.code == 0
+    assert "--preset" in capsys.readouterr().out

@@ -1,14 +1,10 @@
-"""examples/benchmark.py: its switches and one short run of the agent benchmark on CPU."""
+"""experiments/benchmark.py: its switches and one short run of the agent benchmark on CPU."""
 
 from __future__ import annotations
 
-import pathlib
-import sys
-
 import pytest
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "examples"))
-import benchmark
+from experiments import benchmark
 
 
 @pytest.mark.parametrize("flags, expected", [([], None), (["--compile"], True), (["--no-compile"], False)])

@@ -1,14 +1,14 @@
-"""examples/env_benchmark.py runs and reports both paths for every world count."""
+"""experiments/env_benchmark.py runs and reports both paths for every world count."""
 
 from __future__ import annotations
 
 import math
 
-from tests.example_scripts import load_example
+from experiments import env_benchmark
 
 
 def test_env_benchmark_reports_each_world_count(capsys):
-    rows = load_example("env_benchmark").main(["--env", "OrbitalNavigation-v0", "--device", "cpu", "--worlds", "1", "3",
+    rows = env_benchmark.main(["--env", "OrbitalNavigation-v0", "--device", "cpu", "--worlds", "1", "3",
                         "--seconds", "0.05", "--numpy-max-worlds", "1"])
     assert [row["worlds"] for row in rows] == [1, 3]
     assert all(row["step_torch"] > 0 for row in rows)

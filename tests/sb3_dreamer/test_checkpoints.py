@@ -14,19 +14,17 @@ import sys
 import time
 import zipfile
 
-import numpy as np
 import pytest
 import torch
 
-from examples.curves import read_curve
+from experiments.toy import PointReach
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.checkpoint import MANIFEST, MODEL, REPLAY, CheckpointEvery, RunFolder
 from sb3_dreamer.dreamer import REPLAY_FORMAT
 from sb3_dreamer.files import is_partial
 from tests.conftest import TEST_KWARGS
-from tests.toy_envs import PointReach
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
 
 
@@ -149,34 +147,6 @@ def test_checkpoint_callback_saves_every_interval_and_keeps_the_newest(tmp_path)
     (latest.folder / MODEL).write_bytes(b"x" * (latest.folder / MODEL).stat().st_size)
     with pytest.raises(ValueError, match=r"model\.zip' differs from what"):
         latest.load(PointReach())
-
-
-def test_pretrain_killed_and_resumed_continues_from_its_last_checkpoint(tmp_path):
-    """``examples/pretrain.py`` killed with SIGKILL, then run again with ``--resume``: the model
-    and its learning curve continue from the last checkpoint."""
-    out, run = tmp_path / "model", tmp_path / "run"
-    command = [sys.executable, str(ROOT / "examples" / "pretrain.py"), "--preset", "quick", "--steps", "300",
-               "--checkpoint-every", "20", "--checkpoint-replay", "--run-dir", str(run), "--out", str(out),
-               "--eval-every", "100", "--eval-worlds", "2"]
-    first = subprocess.Popen(command, cwd=tmp_path, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 240.0
-    while (latest := RunFolder(run).latest()) is None or latest.num_timesteps < 260:  # updates began at 256
-        assert first.poll() is None and time.monotonic() < deadline, first.communicate()[1].decode()[-3000:]
-        time.sleep(0.05)
-    first.send_signal(signal.SIGKILL)
-    first.communicate()
-    assert not out.with_suffix(".zip").exists()
-    newest = RunFolder(run).latest()
-    again = subprocess.run([*command, "--resume"], cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=240)
-    assert again.returncode == 0, again.stderr[-3000:]
-    assert f"resumed from {newest.folder} at {newest.num_timesteps} steps" in again.stdout
-    model = DreamerV3.load(out, env=PointReach())
-    assert model.num_timesteps == 300 and model._n_updates > newest.manifest["counters"]["n_updates"]
-    assert RunFolder(run).latest().num_timesteps == 300
-    curve = read_curve(run / "curve.csv")
-    assert list(curve["env_steps"]) == [0, 100, 200, 300]  # rows past the checkpoint were dropped and re-made
-    assert np.all(np.diff(curve["wall_s"]) > 0) and np.all(np.isfinite(curve["eval_progress"]))
-    assert (tmp_path / "model_curve.png").stat().st_size > 0
 
 
 @pytest.mark.parametrize("damaged", [MODEL, REPLAY])
