@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import argparse
 import pathlib
-from collections.abc import Sequence
+import warnings
+from collections.abc import Iterable, Sequence
 from typing import Protocol
 
 import numpy as np
@@ -44,13 +45,27 @@ def label(frame: np.ndarray, text: str) -> np.ndarray:
     return np.asarray(image)
 
 
+def steps_shown(total: int, enabled: bool, description: str) -> Iterable[int]:
+    """``range(total)``, shown as a progress bar when ``enabled`` (SB3's ``progress_bar`` style:
+    tqdm with rich, ``pip install tqdm rich``)."""
+    if not enabled:
+        return range(total)
+    from tqdm import TqdmExperimentalWarning
+    from tqdm.rich import tqdm
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TqdmExperimentalWarning)
+        return tqdm(range(total), desc=description)
+
+
 def record(envs: dict[str, VecEnv], policies: dict[str, Predictor], steps: int, stride: int,
-           size: tuple[int, int] | None = None) -> list[np.ndarray]:
+           size: tuple[int, int] | None = None, progress_bar: bool = False) -> list[np.ndarray]:
     """Step every env with its policy for ``steps`` steps from a reset; every ``stride``-th step,
     one frame of all envs side by side, each resized to ``size`` (width, height) and labelled.
 
     Each env renders, and the label shows the progress of, its world ``render_world`` (0 when it has
-    none); the policies act on all worlds of their own env, recurrently.
+    none); the policies act on all worlds of their own env, recurrently. ``progress_bar`` shows the
+    steps done.
     """
     if set(envs) != set(policies):
         raise ValueError(f"envs {sorted(envs)} and policies {sorted(policies)} must have the same labels")
@@ -61,7 +76,7 @@ def record(envs: dict[str, VecEnv], policies: dict[str, Predictor], steps: int, 
     starts = {name: np.ones(env.num_envs, dtype=bool) for name, env in envs.items()}
     progress = dict.fromkeys(envs, 0.0)
     frames = []
-    for t in range(steps + 1):
+    for t in steps_shown(steps + 1, progress_bar, "recording"):
         if t % stride == 0:
             panels = []
             for name, env in envs.items():
@@ -127,6 +142,7 @@ def main(argv: Sequence[str] | None = None) -> list[pathlib.Path]:
     parser.add_argument("--device", default="cpu", help="simulation device")
     parser.add_argument("--format", nargs="+", choices=("gif", "mp4"), default=["gif"])
     parser.add_argument("--out", type=pathlib.Path, help="default: docs/videos/<task>")
+    parser.add_argument("--progress-bar", action="store_true", help="show a progress bar while recording")
     args = parser.parse_args(argv)
 
     from newton_tasks import make_vec_env
@@ -148,7 +164,7 @@ def main(argv: Sequence[str] | None = None) -> list[pathlib.Path]:
         policies = {name: scripted_policy(args.task) for name in envs}
     env = next(iter(envs.values()))
     steps = env.task.config.episode_steps if args.seconds is None else round(args.seconds / env.control_dt)
-    frames = record(envs, policies, steps, args.stride, (args.width, args.height))
+    frames = record(envs, policies, steps, args.stride, (args.width, args.height), args.progress_bar)
     out = args.out or pathlib.Path("docs/videos") / args.task
     paths = [write(frames, out.with_suffix(f".{fmt}"), args.fps, args.colors) for fmt in args.format]
     speed = args.stride * env.control_dt * args.fps

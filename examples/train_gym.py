@@ -35,6 +35,7 @@ def main() -> None:
     parser.add_argument("--threads", type=positive_int, default=None, help="torch intra-op threads on CPU")
     parser.add_argument("--compile", action=argparse.BooleanOptionalAction, default=None,
                         help="torch.compile the update's loops (default: on CUDA only)")
+    parser.add_argument("--progress-bar", action="store_true", help="show a progress bar while training")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -51,7 +52,7 @@ def main() -> None:
     model = DreamerV3("MlpPolicy", gym.make(args.env), device=args.device, seed=args.seed, verbose=1,
                       compile=args.compile, **kwargs)
     start = time.perf_counter()
-    model.learn(args.steps, log_interval=10)
+    model.learn(args.steps, log_interval=10, progress_bar=args.progress_bar)
     minutes = (time.perf_counter() - start) / 60
     mean, std = evaluate_policy(model, Monitor(gym.make(args.env)), n_eval_episodes=args.eval_episodes,
                                 deterministic=True)

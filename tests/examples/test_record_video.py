@@ -67,4 +67,16 @@ def test_record_video_has_help(capsys):
     with pytest.raises(SystemExit) as exit_:
         record_video.main(["--help"])
     assert exit_.value.code == 0
-    assert "--task" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "--task" in out and "--progress-bar" in out
+
+
+def test_a_progress_bar_leaves_the_frames_as_they_are():
+    def frames(progress_bar: bool) -> list[np.ndarray]:
+        envs = {"nominal": DummyVecEnv([DrawnPointReach]), "broken": DummyVecEnv([lambda: DrawnPointReach(gain=-0.3)])}
+        for env in envs.values():
+            env.seed(0)
+        return record(envs, {"nominal": Push(1.0), "broken": Push(1.0)}, steps=4, stride=2, progress_bar=progress_bar)
+
+    plain, shown = frames(False), frames(True)
+    assert len(plain) == len(shown) == 3 and all(np.array_equal(a, b) for a, b in zip(plain, shown))

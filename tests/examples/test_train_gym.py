@@ -16,7 +16,8 @@ def test_train_gym_has_help(monkeypatch, capsys):
     with pytest.raises(SystemExit) as exit_:
         train_gym.main()
     assert exit_.value.code == 0
-    assert "--preset" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "--preset" in out and "--progress-bar" in out
 
 
 def test_train_gym_refuses_non_positive_steps(monkeypatch, capsys):
