@@ -17,7 +17,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from experiments.cli import non_negative_int, positive_float, positive_int
+from experiments.cli import non_negative_int, positive_float, positive_int, task_option
 from newton_tasks import NewtonVecEnv, make_vec_env
 
 STEER_ACTION_SCALE = 0.7854
@@ -64,6 +64,13 @@ class ScriptedRover:
         return actions
 
 
+def speed_along_line(env: NewtonVecEnv, elapsed: float) -> np.ndarray:
+    """Each world's mean speed [m/s] along its line since its reset ``elapsed`` seconds ago."""
+    task = env.task
+    position = task.sim.state.body_q.numpy()[task.root_bodies.numpy(), :3]
+    return ((position - task.start.numpy()) * task.heading.numpy()).sum(axis=1) / elapsed
+
+
 def run_episode(env: NewtonVecEnv, controller: ScriptedRover, steps: int) -> tuple[float, np.ndarray]:
     """Run ``steps`` env steps from a reset (at most one episode); returns the mean and each world's
     progress after the last step (the episode's score when ``steps`` is the episode length)."""
@@ -81,21 +88,28 @@ def main(argv: Sequence[str] | None = None) -> dict[str, float]:
     parser.add_argument("--device", default=None)
     parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--no-randomize", action="store_true", help="nominal physics (no domain randomisation)")
+    parser.add_argument("--drive", type=positive_float, default=0.62, help="wheel action (1: the rover's top speed)")
+    parser.add_argument("--option", type=task_option, action="append", default=[], metavar="KEY=VALUE",
+                        help="override a task option (repeatable), e.g. decimation=8")
     args = parser.parse_args(argv)
 
-    controller = ScriptedRover()
+    controller = ScriptedRover(drive=args.drive)
     results = {}
     for degradation in (None, "wheel_failure"):
+        options = {"proprio": "joints", **dict(args.option)}
+        probe = make_vec_env("PlanetaryTraversal-v0", num_envs=1, device="cpu", **options)
+        steps = round(args.seconds / probe.control_dt)
+        probe.close()
         env = make_vec_env("PlanetaryTraversal-v0", num_envs=args.worlds, device=args.device, seed=args.seed,
-                           degradation=degradation, randomize=not args.no_randomize, proprio="joints",
-                           episode_steps=round(args.seconds / 0.04))
-        steps = round(args.seconds / env.control_dt)
+                           degradation=degradation, randomize=not args.no_randomize, episode_steps=steps + 1,
+                           **options)
         mean, per_world = run_episode(env, controller, steps)
+        speed = speed_along_line(env, steps * env.control_dt)
         env.close()
         name = degradation or "nominal"
         results[name] = mean
         print(f"{name:14s} progress {mean:.3f}  (worlds: min {per_world.min():.3f}, max {per_world.max():.3f}; "
-              f"{args.worlds} worlds x {args.seconds:.0f} s)")
+              f"{args.worlds} worlds x {args.seconds:.0f} s)  speed along the line {speed.mean():.3f} m/s")
     return results
 
 

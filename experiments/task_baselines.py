@@ -17,8 +17,9 @@ nine working thrusters, the screwdriver places the bent tool's real tip, and the
 trained on the broken rover (``AWARE_POLICIES``), where no controller of ours knows the seized
 wheel. The last lines printed are one per task: ``<task id> zero <z> random <r> scripted <s>
 degraded <d> aware <a>``; ``--out`` gets the same table in Markdown. ``--returns`` prints
-full-episode returns of zero, random and scripted action instead: how much the reward itself pays
-for doing the task.
+full-episode returns (and their mean per step) of zero, random and scripted action, and of zero
+action and the scripted controller on the degraded robot, instead: how much the reward itself pays
+for doing the task, and whether it pays a failing robot less than a still one.
 """
 
 from __future__ import annotations
@@ -152,9 +153,10 @@ def score(task_id: str, policy: Policy, degradation: str | None, worlds: int, se
     return float(np.mean(scores))
 
 
-def episode_returns(task_id: str, policy: Policy, worlds: int, seed: int, overrides: dict[str, Any]) -> np.ndarray:
+def episode_returns(task_id: str, policy: Policy, worlds: int, seed: int, overrides: dict[str, Any],
+                    degradation: str | None = None) -> np.ndarray:
     """The return (sum of the task's rewards) of one full episode of ``policy`` in each world."""
-    env = make_vec_env(task_id, num_envs=worlds, device="cpu", seed=seed, **overrides)
+    env = make_vec_env(task_id, num_envs=worlds, device="cpu", seed=seed, degradation=degradation, **overrides)
     obs, state, returns = env.reset(), None, np.zeros(worlds)
     for _ in range(env.task.config.episode_steps):
         actions, state = policy.predict(obs, state)
@@ -181,17 +183,23 @@ def reference_scores(task_id: str, worlds: int, seed: int, names: tuple[str, ...
     return {name: score(task_id, *policies[name](), worlds, seed, overrides) for name in names}
 
 
-def reference_returns(task_id: str, worlds: int, seed: int, noise: tuple[float, ...] = ()) -> dict[str, np.ndarray]:
-    """Full-episode returns of the zero, random and scripted policies on the same seeded worlds:
-    what the reward, rather than progress, makes of each; ``noise`` adds the scripted controller
-    with Gaussian noise of each std on its actions."""
+def reference_returns(task_id: str, worlds: int, seed: int, noise: tuple[float, ...] = (),
+                      options: dict[str, Any] | None = None) -> dict[str, np.ndarray]:
+    """Full-episode returns of the zero, random and scripted policies on the same seeded worlds, and
+    of zero action and the scripted controller on the degraded robot: what the reward, rather than
+    progress, makes of each; ``noise`` adds the scripted controller with Gaussian noise of each
+    std on its actions and ``options`` override task options."""
     action_dim = get_task_class(task_id).action_dim
-    options = dict(TASK_OPTIONS.get(task_id, {}))
-    policies = {"zero": zero_policy(action_dim), "random": random_policy(action_dim, seed),
-                "scripted": scripted_policy(task_id, options)}
-    policies.update({f"scripted+{std:g}": noisy_policy(scripted_policy(task_id, options), std, seed)
+    failure = TASKS[task_id]["degradation"]
+    overrides = {**TASK_OPTIONS.get(task_id, {}), **(options or {})}
+    policies = {"zero": (zero_policy(action_dim), None), "random": (random_policy(action_dim, seed), None),
+                "scripted": (scripted_policy(task_id, overrides), None),
+                "zero, degraded": (zero_policy(action_dim), failure),
+                "scripted, degraded": (scripted_policy(task_id, overrides), failure)}
+    policies.update({f"scripted+{std:g}": (noisy_policy(scripted_policy(task_id, overrides), std, seed), None)
                      for std in noise})
-    return {name: episode_returns(task_id, policy, worlds, seed, options) for name, policy in policies.items()}
+    return {name: episode_returns(task_id, policy, worlds, seed, overrides, degradation)
+            for name, (policy, degradation) in policies.items()}
 
 
 def markdown(results: dict[str, dict[str, float]], worlds: int) -> str:
@@ -224,8 +232,12 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     if args.returns:
         for task_id in args.tasks:
-            for name, returns in reference_returns(task_id, args.worlds, args.seed, tuple(args.action_noise)).items():
-                print(f"{task_id} {name:<14} return {returns.mean():10.3f} +- {returns.std():.3f}", flush=True)
+            returns_of = reference_returns(task_id, args.worlds, args.seed, tuple(args.action_noise), dict(args.option))
+            steps = {**TASK_OPTIONS.get(task_id, {}), **dict(args.option)}.get(
+                "episode_steps", get_task_class(task_id).Config().episode_steps)
+            for name, returns in returns_of.items():
+                print(f"{task_id} {name:<20} return {returns.mean():10.3f} +- {returns.std():.3f}  "
+                      f"per step {returns.mean() / steps:.3f}", flush=True)
         return
     results: dict[str, dict[str, float]] = {}
     for task_id in args.tasks:
