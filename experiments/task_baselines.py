@@ -13,9 +13,10 @@ one). The five policies of a task run on the same worlds: each gets a fresh env 
 seed, so the same physics draws and start states (the degraded runs add the task's failure).
 
 The failure-aware reference is told the failure: the spacecraft re-allocates its wrench to the
-nine working thrusters, the screwdriver places the bent tool's real tip, and the rover is SB3 PPO
-trained on the broken rover (``AWARE_POLICIES``), where no controller of ours knows the seized
-wheel. The last lines printed are one per task: ``<task id> zero <z> random <r> scripted <s>
+nine working thrusters and the screwdriver places the bent tool's real tip. The rover has none
+(``nan``): no controller of ours recovers the seized wheel, and SB3 PPO trained on the broken
+rover did not either (``docs/tasks/planetary_traversal.md``). The last lines printed are one per
+task: ``<task id> zero <z> random <r> scripted <s>
 degraded <d> aware <a>``; ``--out`` gets the same table in Markdown. ``--returns`` prints
 full-episode returns (and their mean per step) of zero, random and scripted action, and of zero
 action and the scripted controller on the degraded robot, instead: how much the reward itself pays
@@ -25,6 +26,7 @@ for doing the task, and whether it pays a failing robot less than a still one.
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -32,9 +34,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from stable_baselines3 import PPO
 
-from experiments.adaptation import CHECKPOINTS
 from experiments.cli import non_negative_float, non_negative_int, positive_int, task_option
 from experiments.scripted_rover import ScriptedRover
 from experiments.scripted_screwdriver import ScriptedScrewdriver
@@ -45,8 +45,6 @@ from sb3_dreamer.dreamer import Demonstrator
 from sb3_dreamer.evaluation import evaluate_progress
 
 POLICIES = ("zero", "random", "scripted", "degraded", "aware")
-AWARE_POLICIES = {"PlanetaryTraversal-v0": CHECKPOINTS / "references" / "PlanetaryTraversal-v0_ppo_broken.zip"}
-"""Failure-aware references that are trained policies (SB3 PPO on the broken robot, ``ppo_baseline.py``)."""
 
 
 class Policy:
@@ -91,10 +89,11 @@ def screwdriver(options: dict[str, Any] | None, **kwargs: Any) -> ScriptedScrewd
     return ScriptedScrewdriver(**kwargs) if scale is None else ScriptedScrewdriver(action_scale=scale, **kwargs)
 
 
-def aware_policy(task_id: str, options: dict[str, Any] | None = None) -> Policy | PPO:
-    """The failure-aware reference of ``task_id``: told the task's failure (``TASKS``), or trained on it."""
-    if task_id in AWARE_POLICIES:
-        return PPO.load(AWARE_POLICIES[task_id], device="cpu")
+def aware_policy(task_id: str, options: dict[str, Any] | None = None) -> Policy | None:
+    """The failure-aware reference of ``task_id``, told the task's failure (``TASKS``); None for the
+    rover, which has none."""
+    if task_id == "PlanetaryTraversal-v0":
+        return None
     failure = get_task_class(task_id).degradations[TASKS[task_id]["degradation"]]
     if task_id == "OrbitalNavigation-v0":
         return Policy(ScriptedSpacecraft(failed=failure.actuators))
@@ -180,7 +179,11 @@ def reference_scores(task_id: str, worlds: int, seed: int, names: tuple[str, ...
                 "scripted": lambda: (scripted_policy(task_id, overrides), None),
                 "degraded": lambda: (scripted_policy(task_id, overrides), failure),
                 "aware": lambda: (aware_policy(task_id, overrides), failure)}
-    return {name: score(task_id, *policies[name](), worlds, seed, overrides) for name in names}
+    scores = {}
+    for name in names:
+        policy, degradation = policies[name]()
+        scores[name] = math.nan if policy is None else score(task_id, policy, degradation, worlds, seed, overrides)
+    return scores
 
 
 def reference_returns(task_id: str, worlds: int, seed: int, noise: tuple[float, ...] = (),
@@ -209,7 +212,8 @@ def markdown(results: dict[str, dict[str, float]], worlds: int) -> str:
              "| failure-aware, degraded |",
              "|---|---|---|---|---|---|"]
     for task_id, row in results.items():
-        lines.append(f"| `{task_id}` | " + " | ".join(f"{row[p]:.3f}" for p in POLICIES) + " |")
+        lines.append(f"| `{task_id}` | " + " | ".join("none" if math.isnan(row[p]) else f"{row[p]:.3f}"
+                                                     for p in POLICIES) + " |")
     return "\n".join(lines) + "\n"
 
 

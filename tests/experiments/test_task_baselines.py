@@ -25,3 +25,11 @@ def test_scripted_rover_reports_its_speed_along_the_line(capsys):
                          "--option", "decimation=8"])
     speeds = [float(s) for s in re.findall(r"speed along the line (\S+) m/s", capsys.readouterr().out)]
     assert len(speeds) == 2 and speeds[0] > 0.15, speeds  # nominal at full drive: about 0.22 m/s
+
+
+def test_the_rover_has_no_failure_aware_reference_and_the_table_says_so():
+    scores = task_baselines.reference_scores("PlanetaryTraversal-v0", 2, 0, names=("aware",))
+    assert np.isnan(scores["aware"])
+    table = task_baselines.markdown({"PlanetaryTraversal-v0": {**dict.fromkeys(task_baselines.POLICIES, 0.5),
+                                                              "aware": scores["aware"]}}, 2)
+    assert table.strip().splitlines()[-1].endswith("| 0.500 | none |")
