@@ -17,22 +17,23 @@ from __future__ import annotations
 
 import argparse
 import pathlib
+from typing import Any
 
 import numpy as np
 import torch
 
 from experiments.adaptation import CHECKPOINTS
-from experiments.cli import non_negative_int, positive_int
+from experiments.cli import non_negative_int, positive_int, task_option
 from experiments.tasks import DEGRADATIONS, make_env
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.world_model import Latent
 
 
 def reward_reading(checkpoint: pathlib.Path, task: str, broken: bool, still: bool, worlds: int, steps: int,
-                   seed: int) -> dict[str, float]:
+                   seed: int, options: dict[str, Any] | None = None) -> dict[str, float]:
     """Mean reward, mean reward-head prediction, their mean absolute gap and the final progress
     over ``steps`` steps of the agent (or of zero action, ``still``) on ``worlds`` worlds."""
-    env = make_env(task, broken=broken, num_envs=worlds, seed=seed, randomize=False, device="cpu")
+    env = make_env(task, broken=broken, num_envs=worlds, seed=seed, randomize=False, device="cpu", **(options or {}))
     model = DreamerV3.load(checkpoint, env=env, device="cpu")
     policy = model.policy
     size = policy.model_size
@@ -64,6 +65,8 @@ def main(argv: list[str] | None = None) -> dict[tuple[bool, bool], dict[str, flo
     parser.add_argument("--worlds", type=positive_int, default=4)
     parser.add_argument("--steps", type=positive_int, default=400, help="env steps per run (within one episode)")
     parser.add_argument("--seed", type=non_negative_int, default=0)
+    parser.add_argument("--option", type=task_option, action="append", default=[], metavar="KEY=VALUE",
+                        help="override a task option (repeatable): the options the agent was trained with")
     args = parser.parse_args(argv)
     checkpoint = args.checkpoint or CHECKPOINTS / f"{args.task}.zip"
     results = {}
@@ -72,7 +75,8 @@ def main(argv: list[str] | None = None) -> dict[tuple[bool, bool], dict[str, flo
     print(f"  {'robot':28s} {'behaviour':8s} {'reward':>8s} {'head':>8s} {'|gap|':>8s} {'progress':>9s}")
     for broken in (False, True):
         for still in (False, True):
-            r = reward_reading(checkpoint, args.task, broken, still, args.worlds, args.steps, args.seed)
+            r = reward_reading(checkpoint, args.task, broken, still, args.worlds, args.steps, args.seed,
+                               dict(args.option))
             results[broken, still] = r
             robot = DEGRADATIONS[args.task] if broken else "nominal"
             print(f"  {robot:28s} {'still' if still else 'policy':8s} {r['reward']:8.3f} {r['predicted']:8.3f} "

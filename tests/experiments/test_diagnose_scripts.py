@@ -45,3 +45,17 @@ def test_diagnose_world_model_has_help(capsys):
         diagnose_world_model.main(["--help"])
     assert exit_.value.code == 0
     assert "--preset" in capsys.readouterr().out
+
+
+def test_diagnose_reward_passes_the_task_options_to_every_env(monkeypatch, capsys):
+    from experiments import diagnose_reward
+
+    seen = []
+
+    def fake_reading(checkpoint, task, broken, still, worlds, steps, seed, options):
+        seen.append(options)
+        return {"reward": 0.0, "predicted": 0.0, "gap": 0.0, "progress": 0.0}
+
+    monkeypatch.setattr(diagnose_reward, "reward_reading", fake_reading)
+    diagnose_reward.main(["--task", "OrbitalNavigation-v0", "--option", "track_attitude=True"])
+    assert seen == [{"track_attitude": True}] * 4
