@@ -174,3 +174,24 @@ def plot_curves(path: pathlib.Path, curves: Mapping[str, pathlib.Path], levels: 
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+def plot_adaptation(path: pathlib.Path, episodes, references: Mapping[str, np.ndarray], minutes: float,
+                    title: str) -> None:
+    """Episode progress while adapting (each episode and a running mean), with the scores of the
+    reference agents as lines: the quickstarts' figure."""
+    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
+    t = np.array([e.minutes for e in episodes])
+    score = np.array([e.score for e in episodes])
+    ax.plot(t, score, ".", alpha=0.3, color="tab:green", label="reward-free, each episode")
+    width = max(5, len(score) // 15)
+    smooth = np.convolve(score, np.ones(width) / width, mode="valid")
+    ax.plot(t[width - 1:], smooth, color="tab:green", lw=2, label=f"reward-free, mean of {width}")
+    for (name, values), color in zip(references.items(), ("tab:blue", "tab:red")):
+        ax.axhline(values.mean(), color=color, ls="--", label=name)
+    ax.set(xlabel="interaction time after the failure [min]", ylabel="task progress", xlim=(0, minutes),
+           ylim=(0, 1), title=title)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

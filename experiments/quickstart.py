@@ -21,14 +21,11 @@ import argparse
 import pathlib
 import time
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 
 from experiments.adaptation import CHECKPOINTS, adapt, evaluation_env, load_for_adaptation
 from experiments.cli import non_negative_int, positive_float, positive_int
+from experiments.curves import plot_adaptation
 from experiments.pretraining import pretrain
 from experiments.protocol import PROTOCOLS, select_protocol
 from experiments.tasks import DEGRADATIONS
@@ -37,24 +34,6 @@ from sb3_dreamer.evaluation import evaluate_progress
 #: The quickstart's interaction window per protocol, in minutes: short enough for a few minutes of CPU.
 QUICK_MINUTES = {"quick": 1.0, "cpu": 3.0, "paper": 60.0}
 
-
-def plot(path: pathlib.Path, task: str, episodes, references: dict[str, np.ndarray], minutes: float) -> None:
-    """Episode progress while adapting, with the scores of the reference agents as lines."""
-    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
-    t = np.array([e.minutes for e in episodes])
-    score = np.array([e.score for e in episodes])
-    ax.plot(t, score, ".", alpha=0.3, color="tab:green", label="reward-free, each episode")
-    width = max(5, len(score) // 15)
-    smooth = np.convolve(score, np.ones(width) / width, mode="valid")
-    ax.plot(t[width - 1:], smooth, color="tab:green", lw=2, label=f"reward-free, mean of {width}")
-    for (name, values), color in zip(references.items(), ("tab:blue", "tab:red")):
-        ax.axhline(values.mean(), color=color, ls="--", label=name)
-    ax.set(xlabel="interaction time after the failure [min]", ylabel="task progress", xlim=(0, minutes),
-           ylim=(0, 1), title=f"{task}: {DEGRADATIONS[task]}")
-    ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -102,8 +81,9 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{'agent':<36}{metric:>10}{'std':>8}")
     for name, values in scores.items():
         print(f"{name:<36}{values.mean():>10.3f}{values.std():>8.3f}")
-    plot(args.plot, task, progress.tracker.episodes,
-         {k: scores[k] for k in ("pre-trained, nominal robot", "zero-shot, broken robot")}, minutes)
+    plot_adaptation(args.plot, progress.tracker.episodes,
+                    {k: scores[k] for k in ("pre-trained, nominal robot", "zero-shot, broken robot")}, minutes,
+                    title=f"{task}: {DEGRADATIONS[task]}")
     print(f"\nplot: {args.plot}   total time {time.perf_counter() - start:.0f} s")
 
 

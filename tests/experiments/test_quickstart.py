@@ -24,3 +24,15 @@ def test_quickstart_on_any_task_refuses_non_positive_episodes_and_a_missing_agen
         quickstart.main(["--task", "PointReach", "--checkpoint", str(tmp_path / "none.zip")])
     assert "no pre-trained agent at" in capsys.readouterr().err
     assert quickstart.QUICK_MINUTES == {"quick": 1.0, "cpu": 3.0, "paper": 60.0}
+
+
+def test_the_adaptation_figure_is_written(tmp_path):
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from experiments.curves import plot_adaptation
+
+    episodes = [SimpleNamespace(minutes=0.1 * i, score=0.5 + 0.01 * i) for i in range(12)]
+    plot_adaptation(tmp_path / "fig.png", episodes, {"nominal": np.array([0.7])}, 2.0, title="toy")
+    assert (tmp_path / "fig.png").stat().st_size > 1000
