@@ -3,7 +3,7 @@ every agent here, on the nominal and on the broken robot.
 
     OMP_NUM_THREADS=1 python -m experiments.ppo_baseline --steps 1000000 --threads 1
     OMP_NUM_THREADS=1 python -m experiments.ppo_baseline --task PlanetaryTraversal-v0 --steps 1000000
-    OMP_NUM_THREADS=1 python -m experiments.ppo_baseline --broken --option "target_step=(0.02, 0.08)"
+    OMP_NUM_THREADS=1 python -m experiments.ppo_baseline --broken --option "target_step=(0.005, 0.02)"
 
 The envs are the examples' (``experiments/tasks.make_env``: each task's ``TASK_OPTIONS`` and reward
 scale), so PPO sees the tasks as the DreamerV3 runs of ``pretrain.py`` do; ``--option KEY=VALUE``

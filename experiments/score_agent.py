@@ -2,8 +2,8 @@
 the scripted and failure-aware references on the same worlds.
 
     python -m experiments.score_agent examples/checkpoints/OrbitalNavigation-v0.zip --task OrbitalNavigation-v0
-    python -m experiments.score_agent run/step_000000432000/model.zip --task OrbitalNavigation-v0 \\
-        --option track_attitude=True --option "target_step=(0.02, 0.08)"
+    python -m experiments.score_agent run/step_000000432000/model.zip --task PlanetaryTraversal-v0 \\
+        --option speed_tolerance=0.01
 
 The agent plays one episode per world, deterministically, on ``--worlds`` randomised worlds of
 ``--seed`` in the examples' envs (``experiments/tasks.TASK_OPTIONS``; ``--option`` gives the options the

@@ -80,8 +80,8 @@ class ScriptedSpacecraft:
         k_rate: torque command per rad/s of body angular velocity.
         failed: thrusters known to have failed; the pairs' wrench is then re-allocated to the others.
 
-    The default gains were chosen on the 16 worlds of seed 0 of the pose-tracking task
-    (``track_attitude=True, target_step=(0.02, 0.08)``) and score 0.89-0.90 on those of seeds 1 and 2
+    The default gains were chosen on the 16 worlds of seed 0 of the task's defaults (pose tracking,
+    ``target_step=(0.02, 0.08)``) and score 0.89-0.90 on those of seeds 1 and 2
     (``docs/tasks/orbital_navigation.md``).
     """
 

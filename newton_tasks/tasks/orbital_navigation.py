@@ -6,12 +6,14 @@ the co-located off-axis triple 0-2. The disturbance wrench acts in the body fram
 observation holds the previous action ``a_{t-1}``, as in SRB (``observed_action="current"`` gives
 ``a_t`` instead, which makes the action-rate terms a function of observation and action).
 
-Progress is ``P = exp(-d^2 / (2 * 0.5^2))`` per step for the distance ``d`` to the target, and the
-episode scores its mean; ``track_attitude=True`` scores the pose instead (the paper's target pose),
-multiplying ``P`` by a Gaussian of the angle to the target's orientation, which turns toward the
-target's direction of travel. Doing nothing is not worth 0 here: the target starts at the craft and drifts
-away at 2.5-10 cm/s, so coasting (zero action) scores about 0.25 and uniform random action about 0.18
-(``examples/task_baselines.py``); a tracking controller scores about 0.95.
+The target walks at 10-40 cm/s (steps of 2-8 cm every 0.2 s) and its orientation turns toward its
+direction of travel. Progress scores the pose, as the paper's target pose: ``P = exp(-d^2 / (2 * 0.5^2))
+* exp(-theta^2 / (2 * 0.5^2))`` per step for the distance ``d`` [m] and the angle ``theta`` [rad] to the
+target, and the episode scores its mean. Coasting (zero action) and uniform random action score
+about 0.003 and a tracking controller about 0.9 (``python -m experiments.task_baselines``).
+``track_attitude=False`` and ``target_step=(0.005, 0.02)`` give the earlier, position-only task with a
+target drifting at 2.5-10 cm/s, on which the thruster failure barely hurts a learned agent
+(``docs/tasks/orbital_navigation.md``).
 """
 
 from __future__ import annotations
@@ -68,12 +70,12 @@ class OrbitalNavigationConfig(TaskConfig):
     thrust: float = spacecraft.THRUST
     target_interval: float = 0.2
     target_bound: float = 4.0
-    target_step: tuple[float, float] = (0.005, 0.02)
+    target_step: tuple[float, float] = (0.02, 0.08)
     reset_position: float = 0.1
     reset_velocity: float = 0.05
     reset_angular_velocity: float = math.radians(5.0)
     observed_action: str = "previous"
-    track_attitude: bool = False
+    track_attitude: bool = True
     attitude_scale: float = 0.5
 
     def validate(self) -> None:

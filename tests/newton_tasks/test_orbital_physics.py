@@ -172,7 +172,7 @@ def test_target_random_walk_stays_within_4m(fast_target_env):
 
 
 def test_target_orientation_turns_toward_its_heading(orbital_random):
-    env = orbital_random  # default walk: 5-20 mm steps, far from the walls
+    env = orbital_random  # default walk: 2-8 cm steps, mostly far from the walls
     env.reset()
     idle = np.zeros((16, 12), dtype=np.float32)
     for _ in range(100):
@@ -200,8 +200,10 @@ def translation_controller(obs: dict[str, np.ndarray]) -> np.ndarray:
 
 
 def run_controller(degradation, policy) -> tuple[float, float]:
-    """Mean progress over the last 10 s of an episode, and the final mean angular speed."""
-    env = make_vec_env("OrbitalNavigation-v0", num_envs=16, device="cpu", seed=0, degradation=degradation)
+    """Mean progress over the last 10 s of an episode, and the final mean angular speed, on the
+    position-only task with the slow walk (the controller above steers no attitude)."""
+    env = make_vec_env("OrbitalNavigation-v0", num_envs=16, device="cpu", seed=0, degradation=degradation,
+                       track_attitude=False, target_step=(0.005, 0.02))
     obs, progress = env.reset(), []
     for _ in range(299):
         obs, _, _, infos = env.step(policy(obs))
