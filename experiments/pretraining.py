@@ -23,6 +23,8 @@ from sb3_dreamer.distributed import DataParallelDreamerV3, DistributedContext, i
 
 EVAL_SEED = 12345
 """Seed of the evaluation worlds: every row of a curve, and every run, scores the same worlds."""
+RESUME_REFILL_STEPS = 96_000
+"""Env steps of its own actor a run resumed without its replay collects before its next update."""
 
 
 def policy_for(space: spaces.Space) -> str:
@@ -55,7 +57,8 @@ def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int
              device: str = "auto", tensorboard_log: str | None = None, progress_bar: bool = False,
              run: RunFolder | None = None, checkpoint_every: int = 0, checkpoint_replay: bool = False,
              resume_run: bool = False, callbacks: list[BaseCallback] | None = None,
-             init: pathlib.Path | None = None, options: dict[str, Any] | None = None) -> DreamerV3:
+             init: pathlib.Path | None = None, options: dict[str, Any] | None = None,
+             refill_steps: int = RESUME_REFILL_STEPS) -> DreamerV3:
     """A DreamerV3 trained for ``steps`` env steps on ``task`` (the broken robot when ``broken``:
     the paper's agent retrained from scratch); data-parallel over ``num_envs`` worlds under torchrun.
 
@@ -65,8 +68,11 @@ def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int
     ``init`` (a saved model, e.g. a shipped agent) a fresh run starts from that model and its
     counters instead of a new one, and trains on up to ``steps``. A new run's first
     ``protocol.demonstrations[task]`` steps are the task's scripted controller acting
-    (``DreamerV3.learn_from_demonstrations``); a run resumed from a checkpoint without its replay
-    starts with as many again, so its replay holds them as the original's did. ``options``
+    (``DreamerV3.learn_from_demonstrations``). A run resumed from a checkpoint without its replay
+    refills it before its next update (``DreamerV3.fill_replay``): as many demonstrations again,
+    then ``refill_steps`` of its own actor's steps, within ``steps``. (Training on at once on the
+    demonstrations alone took an orbital run from progress 0.71 to 0.07 in 24 K steps.) So does a
+    run started from ``init``, with its own actor's steps only. ``options``
     override the task's ``TASK_OPTIONS`` and are part of the run's settings.
     """
     context = init_distributed(device)
@@ -98,14 +104,19 @@ def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int
     if checkpoint_every:
         callback.insert(0, CheckpointEvery(run, checkpoint_every, replay=checkpoint_replay, metadata=settings))
     fresh = not resumed and init is None
-    if resumed and len(model.replay_buffer) == 0:  # a checkpoint without its replay: show them again
-        shown = min(demo_steps, max(steps - model.num_timesteps, 0))
-    else:
-        shown = max(min(demo_steps, steps) - model.num_timesteps, 0)
+    noise = protocol.demonstration_noise.get(task, 0.0)
+    if (resumed or init is not None) and len(model.replay_buffer) == 0:
+        refill = {"callback": callback, "tb_log_name": task, "reset_num_timesteps": False,
+                  "progress_bar": progress_bar}
+        if demo_steps:
+            demo = in_task_units(task_baselines.demonstrator(task, task_options), env)
+            model.fill_replay(min(demo_steps, max(steps - model.num_timesteps, 0)), demonstrator=demo,
+                              action_noise=noise, **refill)
+        model.fill_replay(min(refill_steps, max(steps - model.num_timesteps, 0)), **refill)
+    shown = 0 if resumed else max(min(demo_steps, steps) - model.num_timesteps, 0)
     if shown:
         demo = in_task_units(task_baselines.demonstrator(task, task_options), env)
-        model.learn_from_demonstrations(demo, shown,
-                                        action_noise=protocol.demonstration_noise.get(task, 0.0), callback=callback,
+        model.learn_from_demonstrations(demo, shown, action_noise=noise, callback=callback,
                                         tb_log_name=task, reset_num_timesteps=fresh, progress_bar=progress_bar)
         fresh = False
     # One TensorBoard name per task: a continued learn logs to its name's newest run, never another task's.

@@ -378,16 +378,18 @@ class DreamerV3(BaseAlgorithm):
         return self._learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)
 
     def _learn(self: SelfDreamerV3, total_timesteps: int, callback: MaybeCallback, log_interval: int,
-               tb_log_name: str, reset_num_timesteps: bool, progress_bar: bool, **loop_kwargs: Any) -> SelfDreamerV3:
-        """``learn``'s body; ``loop_kwargs`` go to ``_run_loop`` (e.g. a demonstrator)."""
+               tb_log_name: str, reset_num_timesteps: bool, progress_bar: bool, train: bool = True,
+               **loop_kwargs: Any) -> SelfDreamerV3:
+        """``learn``'s body (collecting only, without ``train``); ``loop_kwargs`` go to ``_run_loop``
+        (e.g. a demonstrator)."""
         total_timesteps = check_learn_arguments(total_timesteps, log_interval, tb_log_name)
         total_timesteps, callback = self._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
         if reset_num_timesteps or self._last_obs is None:
             self._reset_acting_state(self.n_envs)
-        self._run_loop(total_timesteps, callback, log_interval, self.replay_buffer, self._updater, self.train_ratio,
-                       **loop_kwargs)
+        self._run_loop(total_timesteps, callback, log_interval, self.replay_buffer, self._updater,
+                       self.train_ratio if train else 0.0, **loop_kwargs)
         return self
 
     def learn_from_demonstrations(
@@ -416,6 +418,31 @@ class DreamerV3(BaseAlgorithm):
         check_real("action_noise", action_noise, 0.0)
         return self._learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar,
                            action_noise=action_noise, demonstrator=demonstrator)
+
+    def fill_replay(
+        self: SelfDreamerV3,
+        total_timesteps: int,
+        demonstrator: Demonstrator | None = None,
+        action_noise: float = 0.0,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "DreamerV3",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfDreamerV3:
+        """Collect ``total_timesteps`` env steps into the replay without a single update: the actor
+        acts as in ``learn`` (or ``demonstrator``, as in ``learn_from_demonstrations``).
+
+        For a model loaded without its replay: a ``learn`` that went on at once would train its
+        first thousands of updates on the few sequences collected so far, which can undo what the
+        model had learnt; filled first, the replay again holds data of the policy being trained.
+        """
+        if demonstrator is not None and not callable(demonstrator):
+            raise TypeError(f"demonstrator must be callable (observations, episode_starts) -> actions, "
+                            f"got {demonstrator!r}")
+        check_real("action_noise", action_noise, 0.0)
+        return self._learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar,
+                           train=False, action_noise=action_noise, demonstrator=demonstrator)
 
     # ----- adaptation --------------------------------------------------------------------------
 

@@ -76,8 +76,9 @@ def test_make_env_runs_traversal_with_the_examples_options():
 
 def test_pretrain_starts_with_the_scripted_demonstrations_then_lets_the_actor_act(tmp_path):
     """The first ``demonstrations`` steps in the replay are the scripted screwdriver's (its bit
-    command is always exactly +-1), the rest the actor's; the run's settings record both, and a
-    run resumed without its replay is shown the controller again."""
+    command is always exactly +-1), the rest the actor's; the run's settings record both. A run
+    resumed without its replay refills it before its next update: the controller's steps again,
+    then its own actor's."""
     from experiments.pretraining import pretrain
     from sb3_dreamer.checkpoint import RunFolder
 
@@ -95,12 +96,14 @@ def test_pretrain_starts_with_the_scripted_demonstrations_then_lets_the_actor_ac
                                      "options": TASK_OPTIONS["Screwdriving-v0"], "demonstrations": 200,
                                      "model": protocol.model_for("Screwdriving-v0"), "reward_scale": 15_000.0,
                                      "observation_scales": {"state": [[0, 3, 100.0], [9, 12, 1000.0]]}}
-    resumed = pretrain(protocol, "Screwdriving-v0", steps=400, num_envs=2, seed=0, run=run, resume_run=True)
-    bit = resumed.replay_buffer.data["action"][:, :50, 6].abs().cpu().numpy()
-    assert resumed.num_timesteps == 400 and (bit == 1.0).all()  # no replay in the checkpoint: shown again
+    resumed = pretrain(protocol, "Screwdriving-v0", steps=600, num_envs=2, seed=0, run=run, resume_run=True,
+                       refill_steps=100)
+    assert resumed.num_timesteps == 600 and resumed._n_updates == model._n_updates  # refilled, not trained
+    shown = resumed.replay_buffer.data["demonstrated"][:, :150].cpu().numpy()
+    assert shown[:, :100].all() and not shown[:, 100:].any() and len(resumed.replay_buffer) >= 300
     for other in (dataclasses.replace(protocol, demonstrations={}), dataclasses.replace(protocol, task_config={})):
         with pytest.raises(ValueError, match="started with"):  # a run of other settings is not resumed
-            pretrain(other, "Screwdriving-v0", steps=400, num_envs=2, seed=0, run=run, resume_run=True)
+            pretrain(other, "Screwdriving-v0", steps=700, num_envs=2, seed=0, run=run, resume_run=True)
 
 
 def test_demonstrator_of_a_task_without_a_scripted_controller_is_refused():

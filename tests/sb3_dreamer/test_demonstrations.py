@@ -56,6 +56,24 @@ def test_demonstrations_fill_the_replay_with_the_controllers_actions_and_train()
     assert model.num_timesteps == 300 and model._n_updates > updates and len(reacher.calls) == 100
 
 
+def test_fill_replay_collects_the_actors_or_a_controllers_steps_without_an_update():
+    """``fill_replay``: the replay and the step count grow, the weights and the update count do not."""
+    model = DreamerV3("MlpPolicy", make_env(), seed=0, **TEST_KWARGS)
+    weights = [p.detach().clone() for p in model.policy.parameters()]
+    model.fill_replay(100, demonstrator=Reacher())
+    model.fill_replay(60, reset_num_timesteps=False)
+    assert model.num_timesteps == 160 and model._n_updates == 0 and len(model.replay_buffer) >= 160
+    assert all(torch.equal(w, p) for w, p in zip(weights, model.policy.parameters()))
+    replay = model.replay_buffer
+    for stream in range(2):
+        written = int(replay.written[stream])
+        steps = ~replay.data["is_last"][stream, :written].cpu().numpy()
+        shown = replay.data["demonstrated"][stream, :written].cpu().numpy()[steps]
+        assert shown[:50].all() and not shown[50:].any()  # the controller's steps, then the actor's
+    model.learn(40, reset_num_timesteps=False)  # the next learn trains on what was collected
+    assert model.num_timesteps == 200 and model._n_updates > 0
+
+
 def test_action_noise_widens_the_demonstrations():
     model = DreamerV3("MlpPolicy", make_env(), seed=0, **TEST_KWARGS)
     reacher = Reacher()
