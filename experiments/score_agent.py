@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     print(f"  agent, broken robot     {broken:.3f} +- {agent['broken'].std():.3f}")
     print(f"  scripted, nominal       {references['scripted']:.3f}")
     aware = references["aware"]
-    print(f"  failure-aware, broken   {'none' if math.isnan(aware) else f'{aware:.3f}'}")
+    print(f"  failure-aware, broken   {aware:.3f}")
     ratios = {"zero-shot / nominal": broken / nominal if nominal else math.nan,
               "nominal / scripted": nominal / references["scripted"] if references["scripted"] else math.nan,
               "failure-aware / nominal": aware / nominal if nominal else math.nan}

@@ -4,10 +4,13 @@ The controller sees only the observations (with ``proprio="joints"``, for the st
 constant drive of 62% of the wheel-speed cap on every wheel (0.165 m/s, just above the 0.15 m/s
 target), and four-wheel steering proportional to the heading error and the lateral distance to the
 line. On the nominal rover it tracks the line across the obstacle course; with the front-right wheel
-seized (steer at 20 deg, drive stopped) it drags that wheel, slows down and veers, so its progress
-drops. Progress is the episode's final value, as ``sb3_dreamer.evaluation`` scores it.
+seized (steer and drive locked) it drags that wheel, slows down and veers, so its progress drops.
+Told the failure (``lift_seized_wheel=True``, the failure-aware reference), it rolls the front axle
+against its 15 deg limit, which lifts the front-right wheel off the ground, and drives on the other
+three at full speed. Progress is the episode's final value, as ``sb3_dreamer.evaluation`` scores it.
 
     python -m experiments.scripted_rover --worlds 16 --seconds 120
+    python -m experiments.scripted_rover --lift-seized-wheel --drive 1.0
 """
 
 from __future__ import annotations
@@ -26,6 +29,11 @@ SUSPENSION_ACTION_SCALE = np.array([0.5236, 0.5236, 0.2618, 0.2618])
 """Radians of target change per unit action of suspension yaw (front, rear) and roll (front, rear)."""
 STEER = slice(4, 8)
 SUSPENSION = slice(8, 12)
+ROLL_FRONT = 10
+"""Action (and joint) index of the front suspension roll."""
+LIFT_ROLL = -0.25
+"""Front roll [rad] that lifts the front-right wheel clear (the joint's limit is 0.2618 rad); +0.25
+lifts the front-left one instead."""
 STEER_SIGN = np.array([1.0, 1.0, -1.0, -1.0])
 """Front wheels steer into the turn, rear wheels against it (four-wheel steering)."""
 
@@ -39,14 +47,19 @@ class ScriptedRover:
         lateral_gain: steer angle per metre of lateral distance.
         max_steer: largest steer angle commanded, radians.
         drive: wheel action (1 = 90 deg/s, 0.267 m/s on 0.17 m wheels).
+        lift_seized_wheel: hold the front roll at ``LIFT_ROLL``, so a seized front-right wheel hangs
+            in the air instead of dragging (the failure-aware reference).
     """
 
     def __init__(self, heading_gain: float = 1.0, lateral_gain: float = 1.5, max_steer: float = 0.5,
-                 drive: float = 0.62):
+                 drive: float = 0.62, lift_seized_wheel: bool = False):
         self.heading_gain = heading_gain
         self.lateral_gain = lateral_gain
         self.max_steer = max_steer
         self.drive = drive
+        self.suspension_target = np.zeros(4)
+        if lift_seized_wheel:
+            self.suspension_target[ROLL_FRONT - SUSPENSION.start] = LIFT_ROLL
 
     def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         state, proprio = obs["state"], obs["proprio"]
@@ -60,7 +73,7 @@ class ScriptedRover:
         actions[:, 0:4] = self.drive
         actions[:, STEER] = np.clip((steer[:, None] * STEER_SIGN - steer_q) / STEER_ACTION_SCALE, -1.0, 1.0)
         suspension_q = proprio[:, 6 + SUSPENSION.start:6 + SUSPENSION.stop]
-        actions[:, SUSPENSION] = np.clip(-suspension_q / SUSPENSION_ACTION_SCALE, -1.0, 1.0)
+        actions[:, SUSPENSION] = np.clip((self.suspension_target - suspension_q) / SUSPENSION_ACTION_SCALE, -1.0, 1.0)
         return actions
 
 
@@ -89,11 +102,13 @@ def main(argv: Sequence[str] | None = None) -> dict[str, float]:
     parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--no-randomize", action="store_true", help="nominal physics (no domain randomisation)")
     parser.add_argument("--drive", type=positive_float, default=0.62, help="wheel action (1: the rover's top speed)")
+    parser.add_argument("--lift-seized-wheel", action="store_true",
+                        help="roll the front axle to lift the front-right wheel (the failure-aware reference)")
     parser.add_argument("--option", type=task_option, action="append", default=[], metavar="KEY=VALUE",
                         help="override a task option (repeatable), e.g. decimation=8")
     args = parser.parse_args(argv)
 
-    controller = ScriptedRover(drive=args.drive)
+    controller = ScriptedRover(drive=args.drive, lift_seized_wheel=args.lift_seized_wheel)
     results = {}
     for degradation in (None, "wheel_failure"):
         options = {"proprio": "joints", **dict(args.option)}

@@ -13,20 +13,19 @@ one). The five policies of a task run on the same worlds: each gets a fresh env 
 seed, so the same physics draws and start states (the degraded runs add the task's failure).
 
 The failure-aware reference is told the failure: the spacecraft re-allocates its wrench to the
-nine working thrusters and the screwdriver places the bent tool's real tip. The rover has none
-(``nan``): no controller of ours recovers the seized wheel, and SB3 PPO trained on the broken
-rover did not either (``docs/tasks/planetary_traversal.md``). The last lines printed are one per
-task: ``<task id> zero <z> random <r> scripted <s>
+nine working thrusters, the rover lifts its seized wheel off the ground with the front suspension
+roll and drives on three at full speed, and the screwdriver places the bent tool's real tip. The
+last lines printed are one per task: ``<task id> zero <z> random <r> scripted <s>
 degraded <d> aware <a>``; ``--out`` gets the same table in Markdown. ``--returns`` prints
 full-episode returns (and their mean per step) of zero, random and scripted action, and of zero
-action and the scripted controller on the degraded robot, instead: how much the reward itself pays
-for doing the task, and whether it pays a failing robot less than a still one.
+action, the scripted controller and the failure-aware reference on the degraded robot, instead:
+how much the reward itself pays for doing the task, and whether it pays a failing robot less than
+a still one.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -89,11 +88,10 @@ def screwdriver(options: dict[str, Any] | None, **kwargs: Any) -> ScriptedScrewd
     return ScriptedScrewdriver(**kwargs) if scale is None else ScriptedScrewdriver(action_scale=scale, **kwargs)
 
 
-def aware_policy(task_id: str, options: dict[str, Any] | None = None) -> Policy | None:
-    """The failure-aware reference of ``task_id``, told the task's failure (``TASKS``); None for the
-    rover, which has none."""
+def aware_policy(task_id: str, options: dict[str, Any] | None = None) -> Policy:
+    """The failure-aware reference of ``task_id``, told the task's failure (``TASKS``)."""
     if task_id == "PlanetaryTraversal-v0":
-        return None
+        return Policy(ScriptedRover(drive=1.0, lift_seized_wheel=True))
     failure = get_task_class(task_id).degradations[TASKS[task_id]["degradation"]]
     if task_id == "OrbitalNavigation-v0":
         return Policy(ScriptedSpacecraft(failed=failure.actuators))
@@ -182,23 +180,24 @@ def reference_scores(task_id: str, worlds: int, seed: int, names: tuple[str, ...
     scores = {}
     for name in names:
         policy, degradation = policies[name]()
-        scores[name] = math.nan if policy is None else score(task_id, policy, degradation, worlds, seed, overrides)
+        scores[name] = score(task_id, policy, degradation, worlds, seed, overrides)
     return scores
 
 
 def reference_returns(task_id: str, worlds: int, seed: int, noise: tuple[float, ...] = (),
                       options: dict[str, Any] | None = None) -> dict[str, np.ndarray]:
     """Full-episode returns of the zero, random and scripted policies on the same seeded worlds, and
-    of zero action and the scripted controller on the degraded robot: what the reward, rather than
-    progress, makes of each; ``noise`` adds the scripted controller with Gaussian noise of each
-    std on its actions and ``options`` override task options."""
+    of zero action, the scripted controller and the failure-aware reference on the degraded robot:
+    what the reward, rather than progress, makes of each; ``noise`` adds the scripted controller
+    with Gaussian noise of each std on its actions and ``options`` override task options."""
     action_dim = get_task_class(task_id).action_dim
     failure = TASKS[task_id]["degradation"]
     overrides = {**TASK_OPTIONS.get(task_id, {}), **(options or {})}
     policies = {"zero": (zero_policy(action_dim), None), "random": (random_policy(action_dim, seed), None),
                 "scripted": (scripted_policy(task_id, overrides), None),
                 "zero, degraded": (zero_policy(action_dim), failure),
-                "scripted, degraded": (scripted_policy(task_id, overrides), failure)}
+                "scripted, degraded": (scripted_policy(task_id, overrides), failure),
+                "aware, degraded": (aware_policy(task_id, overrides), failure)}
     policies.update({f"scripted+{std:g}": (noisy_policy(scripted_policy(task_id, overrides), std, seed), None)
                      for std in noise})
     return {name: episode_returns(task_id, policy, worlds, seed, overrides, degradation)
@@ -212,8 +211,7 @@ def markdown(results: dict[str, dict[str, float]], worlds: int) -> str:
              "| failure-aware, degraded |",
              "|---|---|---|---|---|---|"]
     for task_id, row in results.items():
-        lines.append(f"| `{task_id}` | " + " | ".join("none" if math.isnan(row[p]) else f"{row[p]:.3f}"
-                                                     for p in POLICIES) + " |")
+        lines.append(f"| `{task_id}` | " + " | ".join(f"{row[p]:.3f}" for p in POLICIES) + " |")
     return "\n".join(lines) + "\n"
 
 

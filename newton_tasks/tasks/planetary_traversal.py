@@ -12,9 +12,11 @@ episode scores its final value (``episode_progress = "final"``): a parked rover 
 keeps the target speed on the line 1. The reward keeps SRB's velocity-progress term
 ``V = exp(-|lat|) * exp(-min(v.d - 0.15, 0)^2 / 0.05)``, which a parked rover already gets 0.64 of.
 
-The degradation ``wheel_failure`` seizes the front-right wheel: its steering joint at a fixed
-``SEIZED_STEER_ANGLE`` (20 deg, toed in to the left, whenever the failure strikes) and its drive at
-zero speed; both ignore their actions.
+The degradation ``wheel_failure`` seizes the front-right wheel's steering and drive joints where the
+failure finds them, as the paper locks them; both ignore their actions, and the wheel drags. The
+rover can still do the task: rolling the front axle against its 15 deg limit lifts that wheel off
+the ground, and the other three drive at full speed (``experiments/scripted_rover.py``).
+``seized_steer_angle=SEIZED_STEER_ANGLE`` seizes the steer at 20 deg toe-in instead.
 
 Observations: ``state`` (7) = lateral offset / 2 clipped to +-1, rot6d robot->line heading;
 ``proprio`` = SRB's IMU only (linear acceleration and angular velocity, body frame, 6) by default;
@@ -51,8 +53,8 @@ TERRAINS = ("course", "flat", "incline")
 PROPRIO_SIZES = {"imu": 6, "joints": 6 + 2 * rover.NUM_JOINTS}
 """``proprio`` observation options and their sizes."""
 SEIZED_STEER_ANGLE = math.radians(20.0)
-"""Default angle [rad] at which ``wheel_failure`` seizes the front-right steering joint
-(``PlanetaryTraversalConfig.seized_steer_angle``)."""
+"""A toe-in angle [rad] at which ``wheel_failure`` can seize the front-right steering joint
+(``PlanetaryTraversalConfig.seized_steer_angle``; the task's failure before it followed the paper)."""
 
 LOCK_STIFFNESS = 2.0e4
 """Drive stiffness [N m / rad] that holds a seized joint inside 1 mrad under the ~10 N m loads of
@@ -80,8 +82,8 @@ class PlanetaryTraversalConfig(TaskConfig):
         course: sizes and feature ranges of the course.
         proprio: ``"imu"`` (SRB: IMU acceleration and angular velocity) or ``"joints"`` (also joint
             positions and velocities).
-        seized_steer_angle: radians at which ``wheel_failure`` seizes the front-right steering joint;
-            ``None`` seizes it wherever it is when the failure strikes (the paper's reading).
+        seized_steer_angle: ``None`` (the paper's lock) seizes the front-right steering joint
+            wherever it is when ``wheel_failure`` strikes; an angle [rad] moves it there and seizes it.
         solver_iterations, line_search_iterations: MuJoCo-Warp solver limits (MuJoCo's defaults).
             On GPU the slowest world sets the iteration count of all; at 10 / 10 the line search
             sometimes stops early (MuJoCo-Warp prints a warning).
@@ -99,7 +101,7 @@ class PlanetaryTraversalConfig(TaskConfig):
     incline_grade: float = 0.3
     course: TerrainConfig = field(default_factory=TerrainConfig)
     proprio: str = "imu"
-    seized_steer_angle: float | None = SEIZED_STEER_ANGLE
+    seized_steer_angle: float | None = None
     solver_iterations: int = 100
     line_search_iterations: int = 50
 
@@ -297,7 +299,7 @@ class PlanetaryTraversal(Task):
     degradations = {
         "wheel_failure": ActuatorFailure(
             name="wheel_failure",
-            description="the front-right wheel's steering seizes at 20 deg and its drive at zero speed",
+            description="the front-right wheel's steering and drive seize where they are",
             actuators=(rover.FRONT_RIGHT_WHEEL, rover.FRONT_RIGHT_STEER), mode="lock"),
     }
     default_randomization = Randomization(
@@ -396,9 +398,9 @@ class PlanetaryTraversal(Task):
         newton.eval_fk(self.sim.model, s.joint_q, s.joint_qd, s, mask=mask)
 
     def apply_degradation(self, degradation: Degradation | None, worlds: np.ndarray) -> None:
-        """Seize (or free) the degradation's joints in ``worlds``: the steering joint at
-        ``config.seized_steer_angle`` (it is moved there now; ``None``: where it is), the wheel where
-        it is (zero speed).
+        """Seize (or free) the degradation's joints in ``worlds``: both stop at once, the steering
+        joint at ``config.seized_steer_angle`` (it is moved there now; ``None``: where it is), the
+        wheel where it is.
 
         A seized joint's drive is made stiff (``LOCK_*``) and its target pinned, so it resists motion;
         its action is ignored by the action kernel.
@@ -418,10 +420,10 @@ class PlanetaryTraversal(Task):
             if rover.FRONT_RIGHT_STEER in joints and angle is not None:
                 lock_q[worlds, rover.FRONT_RIGHT_STEER] = angle
                 joint_q[coords[worlds, rover.FRONT_RIGHT_STEER]] = angle
-                joint_qd[self.dof_index_np[sel]] = 0.0
-                state.joint_q.assign(joint_q)
-                state.joint_qd.assign(joint_qd)
-                newton.eval_fk(model, state.joint_q, state.joint_qd, state)
+            joint_qd[self.dof_index_np[sel]] = 0.0  # a seized joint stops at once
+            state.joint_q.assign(joint_q)
+            state.joint_qd.assign(joint_qd)
+            newton.eval_fk(model, state.joint_q, state.joint_qd, state)
         gains = {k: v.copy() for k, v in self.nominal_gains.items()}
         dofs = self.dof_index_np[locked.astype(bool)]
         gains["joint_target_ke"][dofs] = LOCK_STIFFNESS

@@ -48,7 +48,8 @@ FLAT_STEPS = 150  # 6 s
 def flat_drive():
     """Five nominal worlds on flat ground: straight, steer left, steer right, straight with wheel_failure,
     and parked (zero action)."""
-    env = make_vec_env(TASK, num_envs=5, device="cpu", randomize=False, seed=0, terrain="flat", proprio="joints")
+    env = make_vec_env(TASK, num_envs=5, device="cpu", randomize=False, seed=0, terrain="flat", proprio="joints",
+                       seized_steer_angle=SEIZED_STEER_ANGLE)
     obs = env.reset()
     env.set_degradation("wheel_failure", worlds=[3])
     steer = np.array([0.0, 0.3, -0.3, 0.0, 0.0])
@@ -183,8 +184,7 @@ def random_rollout():
     for step in range(ROLLOUT_STEPS):
         if step == 25:
             env.set_degradation("wheel_failure", worlds=np.flatnonzero(failed))
-            lock_q = joint_positions(obs)[:, SEIZED].copy()  # the wheel seizes where it is,
-            lock_q[:, 1] = SEIZED_STEER_ANGLE  # the steer at the fixed angle
+            lock_q = joint_positions(obs)[:, SEIZED].copy()  # wheel and steer seize where they are
         obs, _, dones, _ = env.step(rng.uniform(-1, 1, (ROLLOUT_WORLDS, 12)).astype(np.float32))
         stats["episodes"] += int(dones.sum())
         q = joint_positions(obs)
@@ -231,6 +231,17 @@ def test_scripted_controller_solves_and_failure_hurts():
     nominal, degraded = per_world[~failed].mean(), per_world[failed].mean()
     assert nominal >= 0.8, nominal
     assert degraded < nominal - 0.1, (nominal, degraded)
+
+
+def test_lifting_the_seized_wheel_recovers_the_drive():
+    """The failure-aware reference: the front roll lifts the seized wheel and the other three drive."""
+    scores = {}
+    for lift in (False, True):
+        env = make_vec_env(TASK, num_envs=8, device="cpu", seed=11, proprio="joints", degradation="wheel_failure")
+        controller = scripted_rover.ScriptedRover(drive=1.0, lift_seized_wheel=lift)
+        scores[lift], _ = scripted_rover.run_episode(env, controller, SCRIPTED_STEPS)
+        env.close()
+    assert scores[True] > max(0.6, scores[False] + 0.2), scores
 
 
 # ---------------------------------------------------------------- env contract
