@@ -5,6 +5,7 @@ update between the world model and behaviour (imagination, actor, critic)::
 
     python -m experiments.benchmark --size size1m --device cuda
     python -m experiments.benchmark --size debug --batch-size 8 --batch-length 32 --device cpu
+    python -m experiments.benchmark --size debug --batch-size 8 --batch-length 32 --device cpu --image 64
 
 Env: ``--env`` hands the remaining arguments to ``experiments/env_benchmark.py``::
 
@@ -25,15 +26,20 @@ from gymnasium import spaces
 
 from experiments.cli import non_negative_int, positive_int
 from sb3_dreamer import DreamerV3
+from sb3_dreamer.observations import ObservationSpec
 from sb3_dreamer.update import LossScales, dreamer_loss
 from sb3_dreamer.world_model import Latent
 
 
 class _ShapeEnv(gym.Env):
-    """An env that only carries spaces: the benchmark fills the replay directly."""
+    """An env that only carries spaces: the benchmark fills the replay directly. With ``image``
+    pixels a side, it observes a channel-first RGB image instead of ``obs_dim`` numbers."""
 
-    def __init__(self, obs_dim: int, action_dim: int) -> None:
-        self.observation_space = spaces.Box(-1.0, 1.0, (obs_dim,), np.float32)
+    def __init__(self, obs_dim: int, action_dim: int, image: int = 0) -> None:
+        if image:
+            self.observation_space = spaces.Box(0, 255, (3, image, image), np.uint8)
+        else:
+            self.observation_space = spaces.Box(-1.0, 1.0, (obs_dim,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (action_dim,), np.float32)
 
     def reset(self, *, seed=None, options=None):
@@ -43,11 +49,17 @@ class _ShapeEnv(gym.Env):
         return self.observation_space.sample(), 0.0, False, False, {}
 
 
+def _random_observation(n: int, spec: ObservationSpec, gen: torch.Generator) -> torch.Tensor:
+    if spec.image:
+        return torch.randint(0, 256, (n, *spec.shape), generator=gen, dtype=torch.uint8)
+    return torch.randn(n, *spec.shape, generator=gen)
+
+
 def _fill_replay(model: DreamerV3, steps: int) -> None:
     replay, policy = model.replay_buffer, model.policy
     gen = torch.Generator(device="cpu").manual_seed(0)
     for t in range(steps):
-        record = {k: torch.randn(replay.n_envs, d, generator=gen) for k, d in policy.obs_dims.items()}
+        record = {k: _random_observation(replay.n_envs, spec, gen) for k, spec in policy.obs_specs.items()}
         record.update(
             action=torch.rand(replay.n_envs, policy.action_dim, generator=gen) * 2 - 1,
             reward=torch.randn(replay.n_envs, generator=gen),
@@ -109,8 +121,8 @@ def agent_benchmark(args: argparse.Namespace) -> None:
         torch.set_num_threads(args.threads)
     device = torch.device(args.device)
     model = DreamerV3(
-        "MlpPolicy",
-        _ShapeEnv(args.obs_dim, args.action_dim),
+        "CnnPolicy" if args.image else "MlpPolicy",
+        _ShapeEnv(args.obs_dim, args.action_dim, args.image),
         size=args.size,
         batch_size=args.batch_size,
         batch_length=args.batch_length,
@@ -137,9 +149,10 @@ def agent_benchmark(args: argparse.Namespace) -> None:
     mode += "+bf16" if model._updater.amp else "+fp32"
     mode += "+compile" if model._updater.compile else ""
     print(f"hardware: {hardware}; torch {torch.__version__}")
-    print(f"{'size':>8} {'params':>9} {'batch':>7} {'mode':>24} {'ms/update':>10} {'updates/s':>10} "
+    observed = f"{args.image}x{args.image}x3" if args.image else f"{args.obs_dim}-D"
+    print(f"{'size':>8} {'obs':>9} {'params':>9} {'batch':>7} {'mode':>24} {'ms/update':>10} {'updates/s':>10} "
           f"{'replayed steps/s':>17} {'world model ms':>15} {'behaviour ms':>13}")
-    print(f"{args.size:>8} {params / 1e6:>8.2f}M {args.batch_size:>3}x{args.batch_length:<3} {mode:>24} "
+    print(f"{args.size:>8} {observed:>9} {params / 1e6:>8.2f}M {args.batch_size:>3}x{args.batch_length:<3} {mode:>24} "
           f"{seconds * 1e3:>10.2f} {1 / seconds:>10.1f} {args.batch_size * args.batch_length / seconds:>17.0f} "
           f"{world * 1e3:>15.2f} {behaviour * 1e3:>13.2f}")
 
@@ -152,6 +165,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--batch-length", type=positive_int, default=64)
     parser.add_argument("--imag-last", type=non_negative_int, default=0, help="imagine from the last K states (0: all)")
     parser.add_argument("--obs-dim", type=positive_int, default=24)
+    parser.add_argument("--image", type=non_negative_int, default=0,
+                        help="observe an RGB image this many pixels a side (CnnPolicy) instead of --obs-dim numbers")
     parser.add_argument("--action-dim", type=positive_int, default=6)
     parser.add_argument("--updates", type=positive_int, default=50)
     parser.add_argument("--warmup", type=non_negative_int, default=5,

@@ -2,7 +2,7 @@
 
 from sb3_dreamer import presets
 from sb3_dreamer.dreamer import DreamerV3
-from sb3_dreamer.policies import DreamerPolicy, MlpPolicy, MultiInputPolicy
+from sb3_dreamer.policies import CnnPolicy, DreamerPolicy, MlpPolicy, MultiInputPolicy
 
-__all__ = ["DreamerPolicy", "DreamerV3", "MlpPolicy", "MultiInputPolicy", "presets"]
+__all__ = ["CnnPolicy", "DreamerPolicy", "DreamerV3", "MlpPolicy", "MultiInputPolicy", "presets"]
 __version__ = "0.2.0"

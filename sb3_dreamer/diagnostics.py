@@ -20,7 +20,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import GymEnv
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
-from sb3_dreamer.distributions import mode_onehot, symexp
+from sb3_dreamer.distributions import mode_onehot
 from sb3_dreamer.validation import check_int
 from sb3_dreamer.world_model import Latent
 
@@ -152,7 +152,8 @@ def collect_trajectories(model: DreamerV3, env: GymEnv, length: int, sequences: 
 def open_loop_prediction(model: DreamerV3, trajectories: Trajectories, context: int,
                          horizon: int) -> OpenLoopPrediction:
     """Observe the first ``context`` steps of every trajectory, imagine the next ``horizon`` from
-    the actions taken, and decode both, in observation units (the decoder predicts symlog).
+    the actions taken, and decode both, in observation units (vectors back from symlog, images in
+    their stored range).
 
     Latents take the mode of the posterior and of the prior, so the result is deterministic.
     """
@@ -162,7 +163,7 @@ def open_loop_prediction(model: DreamerV3, trajectories: Trajectories, context: 
         raise ValueError(f"context + horizon = {context + horizon} steps, but the trajectories have only "
                          f"{trajectories.length}; collect longer ones")
     policy = model.policy
-    missing = sorted(set(policy.obs_dims) - set(trajectories.obs))
+    missing = sorted(set(policy.obs_specs) - set(trajectories.obs))
     if missing:
         raise KeyError(f"trajectories lack observation keys {missing}")
     if trajectories.actions.shape[-1] != policy.action_dim:
@@ -171,8 +172,8 @@ def open_loop_prediction(model: DreamerV3, trajectories: Trajectories, context: 
     wm, device = policy.world_model, model.device
     rssm = wm.rssm
     steps = context + horizon
-    obs = {k: torch.as_tensor(trajectories.obs[k][:, :steps], dtype=torch.float32, device=device)
-           for k in policy.obs_dims}
+    obs = {k: torch.as_tensor(trajectories.obs[k][:, :steps], device=device).to(spec.dtype)
+           for k, spec in policy.obs_specs.items()}
     actions = torch.as_tensor(trajectories.actions[:, :steps], dtype=torch.float32, device=device)
     n = actions.shape[0]
     tokens = wm.encoder({k: v[:, :context] for k, v in obs.items()})
@@ -193,7 +194,7 @@ def open_loop_prediction(model: DreamerV3, trajectories: Trajectories, context: 
     decoded = wm.decoder(torch.stack(features, 1))
     return OpenLoopPrediction(
         context, horizon,
-        predicted={k: symexp(decoded[k].float()).cpu().numpy() for k in policy.obs_dims},
+        predicted={k: v.cpu().numpy() for k, v in wm.decoder.in_observation_units(decoded).items()},
         actual={k: v.cpu().numpy() for k, v in obs.items()},
     )
 

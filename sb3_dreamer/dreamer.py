@@ -24,7 +24,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from sb3_dreamer import files
 from sb3_dreamer.adaptation import FreezePolicy, RewardFreeEnv, RewardFreeVecEnv, steps_for
 from sb3_dreamer.behavior import Actor
-from sb3_dreamer.policies import DreamerPolicy, MlpPolicy, MultiInputPolicy, RecurrentState
+from sb3_dreamer.policies import CnnPolicy, DreamerPolicy, MlpPolicy, MultiInputPolicy, RecurrentState
 from sb3_dreamer.replay import SequenceReplay
 from sb3_dreamer.update import DreamerUpdate, LossScales
 from sb3_dreamer.validation import (
@@ -54,7 +54,8 @@ REPLAY_FORMAT = "sb3_dreamer.replay/2"
 class DreamerV3(BaseAlgorithm):
     """DreamerV3 (Hafner et al., 2025) with the SB3 API.
 
-    :param policy: ``"MlpPolicy"`` (Box observations) or ``"MultiInputPolicy"`` (Dict of vectors).
+    :param policy: ``"MlpPolicy"`` (vector Box observations), ``"CnnPolicy"`` (image Box) or
+        ``"MultiInputPolicy"`` (Dict of vectors and images).
     :param env: a Gymnasium env, an SB3 ``VecEnv`` of any size, or an env id.
     :param learning_rate: LaProp learning rate (4e-5 in the recipe).
     :param size: model size, ``"size1m"`` .. ``"size400m"`` or ``"debug"`` (see ``presets.SIZES``).
@@ -72,7 +73,7 @@ class DreamerV3(BaseAlgorithm):
         few minutes).
     """
 
-    policy_aliases = {"MlpPolicy": MlpPolicy, "MultiInputPolicy": MultiInputPolicy}
+    policy_aliases = {"MlpPolicy": MlpPolicy, "CnnPolicy": CnnPolicy, "MultiInputPolicy": MultiInputPolicy}
     policy: DreamerPolicy
 
     #: What a run of ``learn`` changes besides the networks; adaptation puts all of it back.
@@ -176,7 +177,7 @@ class DreamerV3(BaseAlgorithm):
         return dict(
             capacity=capacity,
             n_envs=n_envs,
-            obs_dims=self.policy.obs_dims,
+            observations=self.policy.obs_specs,
             action_dim=self.policy.action_dim,
             latent_dims=(size.deter, size.stoch * size.classes),
             device=self.device,

@@ -6,7 +6,6 @@ Everything that trains or is saved lives in this module, so ``save``/``load`` an
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -15,38 +14,12 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import BasePolicy
 
 from sb3_dreamer.behavior import Behavior
+from sb3_dreamer.observations import BOX_KEY, image_to_tensor, observation_specs
 from sb3_dreamer.optim import LaProp
 from sb3_dreamer.presets import SIZES, DreamerConfig
 from sb3_dreamer.world_model import Latent, WorldModel
 
-#: Key used for a plain Box observation space.
-BOX_KEY = "observation"
-
 RecurrentState = tuple[np.ndarray, np.ndarray, np.ndarray]
-
-
-def observation_dims(space: spaces.Space) -> dict[str, int]:
-    """Flat sizes of the vector observations, or a clear error for what is not supported."""
-    if isinstance(space, spaces.Box):
-        items = {BOX_KEY: space}
-    elif isinstance(space, spaces.Dict):
-        items = dict(space.spaces)
-    else:
-        raise TypeError(f"DreamerV3 supports Box or Dict observation spaces, not {type(space).__name__}")
-    dims = {}
-    for key, sub in items.items():
-        if isinstance(sub, spaces.Dict):
-            raise TypeError(f"observation key {key!r} is a nested Dict; flatten it first")
-        if not isinstance(sub, spaces.Box):
-            raise TypeError(f"observation key {key!r} is {type(sub).__name__}; only Box entries are supported")
-        if len(sub.shape) == 3:
-            raise NotImplementedError(
-                f"observation key {key!r} has shape {sub.shape}: image observations are not supported yet"
-            )
-        if len(sub.shape) > 2 or len(sub.shape) == 0:
-            raise TypeError(f"observation key {key!r} has shape {sub.shape}; expected a 1-D or 2-D vector")
-        dims[key] = int(math.prod(sub.shape))
-    return dims
 
 
 def action_dim(space: spaces.Space) -> int:
@@ -60,7 +33,14 @@ def action_dim(space: spaces.Space) -> int:
 
 
 class DreamerPolicy(BasePolicy):
-    """World model + behaviour + LaProp; ``predict`` is recurrent like sb3-contrib's RecurrentPPO."""
+    """World model + behaviour + LaProp; ``predict`` is recurrent like sb3-contrib's RecurrentPPO.
+
+    Each observation key goes to the vector MLP or the image CNN by its space
+    (:mod:`sb3_dreamer.observations`); ``box_is_image`` says what a plain Box must be for this
+    policy class (True: an image, False: a vector, None: either).
+    """
+
+    box_is_image: bool | None = None
 
     def __init__(
         self,
@@ -77,13 +57,26 @@ class DreamerPolicy(BasePolicy):
         self.size_name = size
         self.model_size = SIZES[size]
         self.config = config or DreamerConfig()
-        self.obs_dims = observation_dims(observation_space)
+        self.obs_specs = observation_specs(observation_space)
+        self._check_box(observation_space)
         self.action_dim = action_dim(action_space)
         self.discrete = isinstance(action_space, spaces.Discrete)
-        self.world_model = WorldModel(self.obs_dims, self.action_dim, self.model_size, self.config)
+        self.world_model = WorldModel(self.obs_specs, self.action_dim, self.model_size, self.config)
         self.behavior = Behavior(self.world_model.feat_dim, action_space, self.model_size, self.config)
         self.learning_rate = learning_rate
         self.optimizer = self.make_optimizer(self.parameters(), learning_rate)
+
+    def _check_box(self, space: spaces.Space) -> None:
+        """A Box of the kind this policy class takes, or an error naming the policy to use."""
+        name = type(self).__name__
+        if self.box_is_image and not isinstance(space, spaces.Box):
+            raise TypeError(f"{name} takes a Box image; use MultiInputPolicy for {type(space).__name__} spaces")
+        if self.box_is_image is None or not isinstance(space, spaces.Box):
+            return
+        image = self.obs_specs[BOX_KEY].image
+        if image != self.box_is_image:
+            wanted, other = ("an image", "MlpPolicy") if self.box_is_image else ("a vector", "CnnPolicy")
+            raise ValueError(f"{name} takes {wanted} Box, but the observation space is {space}; use {other}")
 
     @property
     def actor(self):
@@ -119,23 +112,27 @@ class DreamerPolicy(BasePolicy):
         )
 
     def obs_as_tensors(self, observation: np.ndarray | dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
-        """Numpy observations -> flat float32 tensors per key; NaN/inf or wrong shape is an error."""
+        """Numpy observations -> tensors per key as the replay holds them: vectors flat float32,
+        images (n, C, H, W) in either layout; NaN/inf, out-of-range pixels or wrong shapes are errors."""
         if isinstance(observation, dict) != isinstance(self.observation_space, spaces.Dict):
             given = f"a dict with keys {sorted(observation)}" if isinstance(observation, dict) else "an array"
             wanted = "a dict" if isinstance(self.observation_space, spaces.Dict) else "an array"
             raise TypeError(f"this model observes {self.observation_space}, so an observation is {wanted}; "
                             f"got {given}")
         obs = observation if isinstance(observation, dict) else {BOX_KEY: observation}
-        missing = sorted(set(self.obs_dims) - set(obs))
+        missing = sorted(set(self.obs_specs) - set(obs))
         if missing:
             raise KeyError(f"observation lacks keys {missing}")
         out = {}
-        for key, dim in self.obs_dims.items():
+        for key, spec in self.obs_specs.items():
+            if spec.image:
+                out[key] = image_to_tensor(key, obs[key], spec, self.device)
+                continue
             value = np.asarray(obs[key], dtype=np.float32)
             shape = self._obs_shape(key)
             if value.shape != shape and value.shape[1:] != shape:
                 raise ValueError(f"observation {key!r} has shape {value.shape}; expected {shape} or (n_envs, *{shape})")
-            value = value.reshape(-1, dim)
+            value = value.reshape(-1, *spec.shape)
             if not np.isfinite(value).all():
                 raise ValueError(f"observation {key!r} contains NaN or inf")
             out[key] = torch.as_tensor(value, device=self.device)
@@ -148,8 +145,8 @@ class DreamerPolicy(BasePolicy):
     def _is_single(self, observation: np.ndarray | dict[str, np.ndarray]) -> bool:
         """Whether ``observation`` is one unbatched observation rather than one per env."""
         if isinstance(self.observation_space, spaces.Dict):
-            return all(np.shape(observation[k]) == s.shape for k, s in self.observation_space.spaces.items())
-        return np.shape(observation) == self.observation_space.shape
+            return all(np.ndim(observation[k]) == len(s.shape) for k, s in self.observation_space.spaces.items())
+        return np.ndim(observation) == len(self.observation_space.shape)
 
     @torch.no_grad()
     def observe(
@@ -252,8 +249,16 @@ class DreamerPolicy(BasePolicy):
 
 
 class MlpPolicy(DreamerPolicy):
-    """DreamerV3 for Box observations."""
+    """DreamerV3 for vector Box observations."""
+
+    box_is_image = False
+
+
+class CnnPolicy(DreamerPolicy):
+    """DreamerV3 for image Box observations (uint8 in [0, 255] or float in [0, 1])."""
+
+    box_is_image = True
 
 
 class MultiInputPolicy(DreamerPolicy):
-    """DreamerV3 for Dict observations of vector entries."""
+    """DreamerV3 for Dict observations: vector entries through the MLP, images through the CNN."""

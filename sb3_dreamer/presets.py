@@ -12,12 +12,14 @@ from dataclasses import asdict, dataclass, fields, replace
 
 @dataclass(frozen=True)
 class ModelSize:
-    """Widths of every network (the official ``sizeXm`` blocks)."""
+    """Widths of every network (the official ``sizeXm`` blocks); ``depth`` x ``cnn_mults`` are the
+    channels of the image encoder's and decoder's stages, ``kernel`` their filter size."""
 
     deter: int
     hidden: int
     classes: int
     units: int
+    depth: int
     stoch: int = 32
     blocks: int = 8
     encoder_layers: int = 3
@@ -26,18 +28,21 @@ class ModelSize:
     actor_layers: int = 3
     critic_layers: int = 3
     bins: int = 255
+    kernel: int = 5
+    cnn_mults: tuple[int, ...] = (2, 3, 4, 4)
 
 
 SIZES: dict[str, ModelSize] = {
-    "size1m": ModelSize(deter=512, hidden=64, classes=4, units=64),
-    "size12m": ModelSize(deter=2048, hidden=256, classes=16, units=256),
-    "size25m": ModelSize(deter=3072, hidden=384, classes=24, units=384),
-    "size50m": ModelSize(deter=4096, hidden=512, classes=32, units=512),
-    "size100m": ModelSize(deter=6144, hidden=768, classes=48, units=768),
-    "size200m": ModelSize(deter=8192, hidden=1024, classes=64, units=1024),
-    "size400m": ModelSize(deter=12288, hidden=1536, classes=96, units=1536),
-    # The official ``debug`` block, widened a little so that it can still learn easy tasks.
-    "debug": ModelSize(deter=64, hidden=16, classes=4, units=32, stoch=8, blocks=4, encoder_layers=1,
+    "size1m": ModelSize(deter=512, hidden=64, classes=4, units=64, depth=4),
+    "size12m": ModelSize(deter=2048, hidden=256, classes=16, units=256, depth=16),
+    "size25m": ModelSize(deter=3072, hidden=384, classes=24, units=384, depth=24),
+    "size50m": ModelSize(deter=4096, hidden=512, classes=32, units=512, depth=32),
+    "size100m": ModelSize(deter=6144, hidden=768, classes=48, units=768, depth=48),
+    "size200m": ModelSize(deter=8192, hidden=1024, classes=64, units=1024, depth=64),
+    "size400m": ModelSize(deter=12288, hidden=1536, classes=96, units=1536, depth=96),
+    # The official ``debug`` block, widened a little so that it can still learn easy tasks (the
+    # image depth of size1m, the official debug's 2 doubled).
+    "debug": ModelSize(deter=64, hidden=16, classes=4, units=32, depth=4, stoch=8, blocks=4, encoder_layers=1,
                        decoder_layers=1, actor_layers=1, critic_layers=1, bins=31),
 }
 

@@ -16,9 +16,12 @@ stretch of ``length - 1`` steps is trained on once as soon as it exists.
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Mapping
 
 import numpy as np
 import torch
+
+from sb3_dreamer.observations import ObservationSpec
 
 FLAGS = ("is_first", "is_last", "is_terminal")
 
@@ -36,13 +39,14 @@ def mark_abandoned(is_first: torch.Tensor, is_last: torch.Tensor) -> torch.Tenso
 
 
 class SequenceReplay:
-    """Replay of ``capacity`` steps in total, split evenly over ``n_envs`` streams."""
+    """Replay of ``capacity`` steps in total, split evenly over ``n_envs`` streams; each
+    observation key is held in its spec's shape and dtype (images as uint8)."""
 
     def __init__(
         self,
         capacity: int,
         n_envs: int,
-        obs_dims: dict[str, int],
+        observations: Mapping[str, ObservationSpec],
         action_dim: int,
         latent_dims: tuple[int, int],
         device: torch.device | str,
@@ -60,7 +64,7 @@ class SequenceReplay:
         def zeros(*dims: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
             return torch.zeros(*shape, *dims, dtype=dtype, device=self.device)
 
-        self.data: dict[str, torch.Tensor] = {k: zeros(d) for k, d in obs_dims.items()}
+        self.data: dict[str, torch.Tensor] = {k: zeros(*spec.shape, dtype=spec.dtype) for k, spec in observations.items()}
         self.data["action"] = zeros(action_dim)
         if with_reward:
             self.data["reward"] = zeros()
@@ -79,6 +83,11 @@ class SequenceReplay:
     @property
     def capacity(self) -> int:
         return self.stream_length * self.n_envs
+
+    @property
+    def bytes_per_step(self) -> int:
+        """Device memory one stored step takes, over every field."""
+        return sum(v[0, 0].numel() * v.element_size() for v in self.data.values())
 
     def add(self, record: dict[str, torch.Tensor], env_ids: np.ndarray | None = None) -> None:
         """Append one record to each stream in ``env_ids`` (all streams when None).
@@ -179,8 +188,8 @@ class SequenceReplay:
         data = dict(state["data"])
         if "demonstrated" not in data:
             data["demonstrated"] = torch.zeros_like(data["is_first"])
-        shapes = {k: tuple(v.shape[2:]) for k, v in self.data.items()}
-        given = {k: tuple(v.shape[2:]) for k, v in data.items()}
+        shapes = {k: (tuple(v.shape[2:]), v.dtype) for k, v in self.data.items()}
+        given = {k: (tuple(v.shape[2:]), v.dtype) for k, v in data.items()}
         if shapes != given:
             raise ValueError(f"its fields {given} differ from this replay's {shapes}")
         for k, v in data.items():

@@ -20,13 +20,16 @@ from sb3_dreamer.distributions import (
     categorical_kl,
     mode_onehot,
     sample_onehot,
+    symexp,
     symexp_bins,
     symlog,
     twohot_loss,
     twohot_mean,
     unimix_logits,
 )
+from sb3_dreamer.cnn import ImageDecoder, ImageEncoder
 from sb3_dreamer.nn import MLP, BlockLinear, Linear, NormLinear, RMSNorm, block_matmul, rms_norm
+from sb3_dreamer.observations import ObservationSpec, image_shape, stages
 from sb3_dreamer.presets import DreamerConfig, ModelSize
 
 
@@ -258,34 +261,77 @@ class RSSM(nn.Module):
 
 
 class Encoder(nn.Module):
-    """Symlog-squashed vector observations -> tokens through an MLP."""
+    """Observations -> tokens: symlog-squashed vectors through an MLP, images (their channels
+    stacked, scaled to [-0.5, 0.5], no symlog) through the CNN; the two token parts concatenated."""
 
-    def __init__(self, obs_dims: dict[str, int], size: ModelSize) -> None:
+    def __init__(self, specs: dict[str, ObservationSpec], size: ModelSize) -> None:
         super().__init__()
-        self.keys = list(obs_dims)
-        self.mlp = MLP(sum(obs_dims.values()), size.units, size.encoder_layers)
-        self.out_features = self.mlp.out_features
+        self.keys = list(specs)
+        self.specs = dict(specs)
+        self.vector_keys = [k for k, spec in specs.items() if not spec.image]
+        self.image_keys = [k for k, spec in specs.items() if spec.image]
+        self.out_features = 0
+        if self.vector_keys:
+            self.mlp = MLP(sum(specs[k].shape[0] for k in self.vector_keys), size.units, size.encoder_layers)
+            self.out_features += self.mlp.out_features
+        if self.image_keys:
+            channels, *resolution = image_shape(specs)
+            self.cnn = ImageEncoder(channels, tuple(resolution), stages(*resolution), size)
+            self.out_features += self.cnn.out_features
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        return self.mlp(symlog(torch.cat([obs[k] for k in self.keys], -1)))
+        """Tokens (..., out_features) of observations with any leading batch dimensions."""
+        tokens = []
+        if self.vector_keys:
+            tokens.append(self.mlp(symlog(torch.cat([obs[k] for k in self.vector_keys], -1))))
+        if self.image_keys:
+            images = torch.cat([obs[k].float() * self.specs[k].pixel_scale for k in self.image_keys], -3)
+            lead = images.shape[:-3]
+            tokens.append(self.cnn(images.flatten(0, -4) - 0.5).unflatten(0, lead))
+        return torch.cat(tokens, -1)
 
 
 class Decoder(nn.Module):
-    """Latent features -> per-key predictions of symlog(observation), trained with MSE."""
+    """Latent features -> per-key predictions: symlog(vector) from an MLP, images in [0, 1] from
+    the CNN decoder; both trained with the squared error summed over each key's elements."""
 
-    def __init__(self, obs_dims: dict[str, int], feat_dim: int, size: ModelSize) -> None:
+    def __init__(self, specs: dict[str, ObservationSpec], size: ModelSize) -> None:
         super().__init__()
-        self.obs_dims = dict(obs_dims)
-        self.mlp = MLP(feat_dim, size.units, size.decoder_layers)
-        self.out = Linear(size.units, sum(obs_dims.values()))
+        self.specs = dict(specs)
+        self.vector_dims = {k: spec.shape[0] for k, spec in specs.items() if not spec.image}
+        self.image_channels = {k: spec.shape[0] for k, spec in specs.items() if spec.image}
+        self.stoch_dim = size.stoch * size.classes
+        if self.vector_dims:
+            self.mlp = MLP(self.stoch_dim + size.deter, size.units, size.decoder_layers)
+            self.out = Linear(size.units, sum(self.vector_dims.values()))
+        if self.image_channels:
+            _, *resolution = image_shape(specs)
+            self.cnn = ImageDecoder(sum(self.image_channels.values()), tuple(resolution), stages(*resolution), size)
 
     def forward(self, features: torch.Tensor) -> dict[str, torch.Tensor]:
-        return dict(zip(self.obs_dims, self.out(self.mlp(features)).split(list(self.obs_dims.values()), -1)))
+        preds = {}
+        if self.vector_dims:
+            vectors = self.out(self.mlp(features)).split(list(self.vector_dims.values()), -1)
+            preds.update(zip(self.vector_dims, vectors))
+        if self.image_channels:
+            lead = features.shape[:-1]
+            flat = features.reshape(-1, features.shape[-1])
+            images = self.cnn(flat[:, self.stoch_dim:], flat[:, : self.stoch_dim]).unflatten(0, lead)
+            preds.update(zip(self.image_channels, images.split(list(self.image_channels.values()), -3)))
+        return preds
 
     def loss(self, features: torch.Tensor, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        """Sum over keys and dimensions of the squared error in symlog space."""
+        """Squared error summed over keys and elements: vectors in symlog space, pixels in [0, 1]."""
         preds = self(features)
-        return sum((preds[k].float() - symlog(obs[k])).square().sum(-1) for k in self.obs_dims)
+        errors = [(preds[k].float() - symlog(obs[k])).square().sum(-1) for k in self.vector_dims]
+        errors += [(preds[k].float() - obs[k].float() * self.specs[k].pixel_scale).square().sum((-3, -2, -1))
+                   for k in self.image_channels]
+        return sum(errors)
+
+    def in_observation_units(self, preds: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """Predictions as observations: vectors through symexp, images back to their stored range."""
+        return {k: symexp(v.float()) if k in self.vector_dims else v.float() / self.specs[k].pixel_scale
+                for k, v in preds.items()}
 
 
 class TwoHotHead(nn.Module):
@@ -344,13 +390,14 @@ class WorldModel(nn.Module):
         "continue_head",
     )
 
-    def __init__(self, obs_dims: dict[str, int], action_dim: int, size: ModelSize, config: DreamerConfig) -> None:
+    def __init__(self, specs: dict[str, ObservationSpec], action_dim: int, size: ModelSize,
+                 config: DreamerConfig) -> None:
         super().__init__()
         self.config = config
-        self.encoder = Encoder(obs_dims, size)
+        self.encoder = Encoder(specs, size)
         self.rssm = RSSM(size, self.encoder.out_features, action_dim, config.unimix)
         self.feat_dim = size.stoch * size.classes + size.deter
-        self.decoder = Decoder(obs_dims, self.feat_dim, size)
+        self.decoder = Decoder(specs, size)
         self.reward_head = TwoHotHead(self.feat_dim, size.units, size.head_layers, size.bins)
         self.continue_head = ContinueHead(self.feat_dim, size.units, size.head_layers)
 

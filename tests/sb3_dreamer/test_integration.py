@@ -12,7 +12,7 @@ def test_dreamer_trains_and_adapts_on_orbital_navigation():
     model = DreamerV3("MultiInputPolicy", env, seed=0, **TEST_KWARGS)
     model.learn(200)
     assert model._n_updates > 0 and model.replay_buffer.data["is_last"].any()  # truncations stored
-    assert set(model.policy.obs_dims) == {"state", "proprio"}
+    assert set(model.policy.obs_specs) == {"state", "proprio"}
     env.set_degradation("thruster_failure")
     model.reward_free_adapt(env, minutes=40 * env.control_dt / 60)  # 40 steps of one world each
     assert len(model.adaptation_replay) == 4 * 40 + 4  # one terminal record per world

@@ -6,12 +6,13 @@ import torch
 
 from experiments.toy import PointReach
 from sb3_dreamer import DreamerV3
+from sb3_dreamer.observations import ObservationSpec
 from sb3_dreamer.replay import SequenceReplay
 from tests.conftest import TEST_KWARGS
 
 
 def make_replay(capacity=20, n_envs=2, with_reward=True):
-    return SequenceReplay(capacity, n_envs, {"obs": 1}, action_dim=1, latent_dims=(3, 4), device="cpu",
+    return SequenceReplay(capacity, n_envs, {"obs": ObservationSpec((1,), torch.float32)}, action_dim=1, latent_dims=(3, 4), device="cpu",
                           with_reward=with_reward, seed=0)
 
 
