@@ -69,3 +69,30 @@ class PointReach(gym.Env):
         self.t += 1
         distance = abs(self.x - self.target)
         return self._obs(), -distance, False, self.t >= self.episode_length, {"progress": float(np.exp(-distance))}
+
+
+class PixelPointReach(PointReach):
+    """:class:`PointReach` seen through a ``size`` x ``size`` RGB camera (channel-last uint8).
+
+    The line runs across the image: the point is a red and the target a green blob over the
+    columns, one pixel wide (a Gaussian of std one column), so their positions are readable to a
+    fraction of a column. One frame holds the whole state, as the vector observation does.
+    """
+
+    def __init__(self, size: int = 16, **kwargs) -> None:
+        super().__init__(**kwargs)
+        if kwargs.get("dict_obs"):
+            raise ValueError("PixelPointReach observes an image only; dict_obs is not supported")
+        self.size = size
+        self.observation_space = spaces.Box(0, 255, (size, size, 3), np.uint8)
+        self._columns = np.arange(size, dtype=np.float64)
+
+    def _blob(self, x: float) -> np.ndarray:
+        center = (x + 2.0) / 4.0 * (self.size - 1)
+        return np.exp(-0.5 * (self._columns - center) ** 2)
+
+    def _obs(self) -> np.ndarray:
+        image = np.zeros((self.size, self.size, 3), np.uint8)
+        image[..., 0] = np.round(255.0 * self._blob(self.x))
+        image[..., 1] = np.round(255.0 * self._blob(self.target))
+        return image

@@ -21,6 +21,7 @@ import torch
 import warp as wp
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
+from .camera import IMAGE_KEY, WorldCamera, check_camera, rgb_view
 from .degradation import Degradation, resolve_degradation
 from .randomization import check_seed, resolve_randomization
 from .registry import TASKS, get_task_class
@@ -159,17 +160,23 @@ class NewtonVecEnv(VecEnv):
         degradation: name of a failure mode of the task applied to every world, or ``None``.
         render_mode: ``"rgb_array"`` or ``None``.
         capture_graph: record one env step in a Warp graph (CUDA graph on GPU, replay on CPU).
+        camera: ``(width, height)``: add an ``"image"`` observation, each world rendered on the
+            simulation device from the task's camera as placed at build (:mod:`newton_tasks.camera`),
+            (height, width, 3) uint8; ``None``: none.
 
     After :meth:`close` (:attr:`closed`), stepping, resetting, rendering and degrading raise ``RuntimeError``.
     """
 
     def __init__(self, task: Task, degradation: str | Degradation | None = None, render_mode: str | None = None,
-                 capture_graph: bool = True):
+                 capture_graph: bool = True, camera: tuple[int, int] | None = None):
         if not isinstance(task, Task):
             raise TypeError(f"task must be a newton_tasks.Task, got {task!r}")
         degradation = resolve_degradation(task.degradations, degradation, task.task_id)
         self.render_mode = check_render_mode(render_mode)
         capture_graph = check_bool("capture_graph", capture_graph)
+        camera = check_camera(camera)
+        if camera is not None and IMAGE_KEY in task.observation_sizes:
+            raise ValueError(f"{task.task_id} already observes {IMAGE_KEY!r}; it cannot add a camera observation")
         self.closed = False
         self.task = task
         self.render_world = 0
@@ -180,6 +187,10 @@ class NewtonVecEnv(VecEnv):
         observation_space = gym.spaces.Dict({
             k: gym.spaces.Box(-np.inf, np.inf, (n,), np.float32) for k, n in task.observation_sizes.items()
         })
+        self._camera = None
+        if camera is not None:
+            self._camera = WorldCamera(self.model, [task.camera(w) for w in range(W)], *camera)
+            observation_space[IMAGE_KEY] = gym.spaces.Box(0, 255, (camera[1], camera[0], 3), np.uint8)
         action_space = gym.spaces.Box(-1.0, 1.0, (task.action_dim,), np.float32)
         super().__init__(W, observation_space, action_space)
         self._allocate_buffers()
@@ -220,6 +231,7 @@ class NewtonVecEnv(VecEnv):
     def _allocate_buffers(self) -> None:
         W, dev = self.num_envs, self.sim_device
         self._all = wp.full(W, True, dtype=wp.bool, device=dev)
+        self._diverged_none = wp.zeros(W, dtype=wp.bool, device=dev)
         self._solver_mask = wp.zeros(W + 1, dtype=wp.bool, device=dev)  # Newton's: the last entry is world -1
         self._ep_length = wp.zeros(W, dtype=wp.int32, device=dev)
         self._ep_return = wp.zeros(W, dtype=float, device=dev)
@@ -240,6 +252,10 @@ class NewtonVecEnv(VecEnv):
         self._terminated_t, self._truncated_t, self._done_t = t(self.task.terminated), t(self._truncated), t(self._done)
         self._diverged_t = t(self._diverged)
         self._final_t = {"r": t(self._final_return), "l": t(self._final_length), "progress": t(self._final_progress)}
+        if self._camera is not None:
+            self._terminal_image = wp.zeros_like(self._camera.color)
+            self._obs_t[IMAGE_KEY] = rgb_view(self._camera.color)
+            self._terminal_obs_t[IMAGE_KEY] = rgb_view(self._terminal_image)
 
     def _capture(self) -> None:
         """Warm up (compiles and loads every kernel), record one env step, then restore the seed."""
@@ -274,6 +290,8 @@ class NewtonVecEnv(VecEnv):
                   inputs=[mask, self._ep_length, self._ep_return, self._ep_progress, self._last_progress,
                           self.task.last_actions])
         self.task.observe()
+        if self._camera is not None:
+            self._camera.render(self._state, mask)
 
     def _step_device(self) -> None:
         """One env step on the device: everything but the solver notification that MuJoCo resets need.
@@ -285,6 +303,8 @@ class NewtonVecEnv(VecEnv):
         task = self.task
         for k, v in task.obs.items():  # the observation acted on: a diverged world's last finite one
             wp.launch(_copy_rows_kernel, dim=v.shape, device=self.sim_device, inputs=[v, self._terminal_obs[k]])
+        if self._camera is not None:
+            self._camera.copy_into(self._terminal_image, self._diverged_none)
         task.randomizer.step(self._state)
         task.apply_actions()
         self._simulate()
@@ -304,6 +324,9 @@ class NewtonVecEnv(VecEnv):
         for k, v in task.obs.items():
             wp.launch(_copy_finite_rows_kernel, dim=v.shape, device=self.sim_device,
                       inputs=[v, self._diverged, self._terminal_obs[k]])
+        if self._camera is not None:  # the image after the step, before the worlds that ended reset
+            self._camera.render(self._state, self._all)
+            self._camera.copy_into(self._terminal_image, self._diverged)
         if not task.reset_notifies_solver:
             self._reset_device(self._done)
 
@@ -557,7 +580,7 @@ class NewtonVecEnv(VecEnv):
 def make_vec_env(task_id: str, num_envs: int = 1, device: str | torch.device | None = None,
                  degradation: str | None = None,
                  randomize: bool | dict | Any = True, seed: int | None = None, render_mode: str | None = None,
-                 capture_graph: bool = True, **overrides) -> NewtonVecEnv:
+                 capture_graph: bool = True, camera: tuple[int, int] | None = None, **overrides) -> NewtonVecEnv:
     """Create ``num_envs`` worlds of task ``task_id`` as one :class:`NewtonVecEnv`.
 
     Args:
@@ -570,6 +593,8 @@ def make_vec_env(task_id: str, num_envs: int = 1, device: str | torch.device | N
         seed: seed of the per-world random streams (``None``: random).
         render_mode: ``"rgb_array"`` or ``None``.
         capture_graph: record each env step in a Warp graph (much faster; disable to debug kernels).
+        camera: ``(width, height)`` of an ``"image"`` observation rendered on the device, or ``None``
+            (see :class:`NewtonVecEnv`).
         **overrides: fields of the task's ``Config`` (e.g. ``episode_steps=100``).
 
     Raises:
@@ -586,6 +611,8 @@ def make_vec_env(task_id: str, num_envs: int = 1, device: str | torch.device | N
     seed = int(np.random.randint(0, 2**31 - 1)) if seed is None else check_seed(seed)
     check_render_mode(render_mode)
     check_bool("capture_graph", capture_graph)
+    check_camera(camera)
     config = task_cls.Config().replace(**overrides)
     task = task_cls(num_envs, sim_device, config, randomization, seed)
-    return NewtonVecEnv(task, degradation=degradation, render_mode=render_mode, capture_graph=capture_graph)
+    return NewtonVecEnv(task, degradation=degradation, render_mode=render_mode, capture_graph=capture_graph,
+                        camera=camera)

@@ -8,6 +8,7 @@ option, used here, convolves with stride 2 instead, at a quarter of the FLOPs pe
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import torch
@@ -66,7 +67,7 @@ class ImageEncoder(nn.Module):
         super().__init__()
         widths = [channels, *depths(size, stages)]
         layers: list[nn.Module] = []
-        for a, b in zip(widths[:-1], widths[1:]):
+        for a, b in itertools.pairwise(widths):
             layers += [Conv2d(a, b, size.kernel), ChannelRMSNorm(b), nn.SiLU()]
         self.net = nn.Sequential(*layers)
         self.out_features = widths[-1] * math.prod(side >> stages for side in resolution)
@@ -89,10 +90,11 @@ class ImageDecoder(nn.Module):
         self.map_shape = (widths[-1], *(side >> stages for side in resolution))
         cells = math.prod(self.map_shape)
         self.from_deter = BlockLinear(size.deter, cells, math.gcd(SPATIAL_BLOCKS, widths[-1], size.deter))
-        self.from_stoch = nn.Sequential(NormLinear(size.stoch * size.classes, 2 * size.units), Linear(2 * size.units, cells))
+        self.from_stoch = nn.Sequential(NormLinear(size.stoch * size.classes, 2 * size.units),
+                                        Linear(2 * size.units, cells))
         self.map_norm = ChannelRMSNorm(widths[-1])
         layers: list[nn.Module] = []
-        for a, b in zip(widths[:0:-1], widths[-2::-1]):
+        for a, b in itertools.pairwise(widths[::-1]):
             layers += [ConvTranspose2d(a, b, size.kernel), ChannelRMSNorm(b), nn.SiLU()]
         layers += [ConvTranspose2d(widths[0], channels, size.kernel), nn.Sigmoid()]
         self.net = nn.Sequential(*layers)

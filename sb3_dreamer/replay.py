@@ -64,7 +64,8 @@ class SequenceReplay:
         def zeros(*dims: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
             return torch.zeros(*shape, *dims, dtype=dtype, device=self.device)
 
-        self.data: dict[str, torch.Tensor] = {k: zeros(*spec.shape, dtype=spec.dtype) for k, spec in observations.items()}
+        self.data: dict[str, torch.Tensor] = {
+            k: zeros(*spec.shape, dtype=spec.dtype) for k, spec in observations.items()}
         self.data["action"] = zeros(action_dim)
         if with_reward:
             self.data["reward"] = zeros()

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from sb3_dreamer.cnn import ImageDecoder, ImageEncoder
 from sb3_dreamer.distributions import (
     bernoulli_nll,
     categorical_entropy,
@@ -27,7 +28,6 @@ from sb3_dreamer.distributions import (
     twohot_mean,
     unimix_logits,
 )
-from sb3_dreamer.cnn import ImageDecoder, ImageEncoder
 from sb3_dreamer.nn import MLP, BlockLinear, Linear, NormLinear, RMSNorm, block_matmul, rms_norm
 from sb3_dreamer.observations import ObservationSpec, image_shape, stages
 from sb3_dreamer.presets import DreamerConfig, ModelSize

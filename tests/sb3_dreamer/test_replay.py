@@ -12,8 +12,8 @@ from tests.conftest import TEST_KWARGS
 
 
 def make_replay(capacity=20, n_envs=2, with_reward=True):
-    return SequenceReplay(capacity, n_envs, {"obs": ObservationSpec((1,), torch.float32)}, action_dim=1, latent_dims=(3, 4), device="cpu",
-                          with_reward=with_reward, seed=0)
+    return SequenceReplay(capacity, n_envs, {"obs": ObservationSpec((1,), torch.float32)}, action_dim=1,
+                          latent_dims=(3, 4), device="cpu", with_reward=with_reward, seed=0)
 
 
 def record(values, first=None, with_reward=True):
