@@ -6,6 +6,7 @@ boundary, with per-world infos). Prints one table row per world count.
 
     python -m experiments.env_benchmark --env OrbitalNavigation-v0 --device cpu --worlds 1 64 512
     python -m experiments.env_benchmark --env OrbitalNavigation-v0 --device cuda --worlds 1 512 4096 16384 65536
+    python -m experiments.env_benchmark --env Screwdriving-v0 --device cpu --worlds 1 16 --camera 64 64
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--numpy-max-worlds", type=non_negative_int, default=4096,
                         help="skip the numpy path above this many worlds (its per-world infos dominate)")
     parser.add_argument("--no-graph", action="store_true", help="run the kernels eagerly (no graph capture)")
+    parser.add_argument("--camera", type=positive_int, nargs=2, default=None, metavar=("WIDTH", "HEIGHT"),
+                        help="add the camera observation (newton_tasks.camera) at this resolution")
     return parser.parse_args(argv)
 
 
@@ -64,10 +67,12 @@ def device_name(device: wp.context.Device) -> str:
 def time_world_count(args: argparse.Namespace, worlds: int, print_header: bool) -> dict[str, float]:
     """Build an env of ``worlds`` worlds and time both paths."""
     start = time.perf_counter()
-    env = make_vec_env(args.env, num_envs=worlds, device=args.device, seed=0, capture_graph=not args.no_graph)
+    env = make_vec_env(args.env, num_envs=worlds, device=args.device, seed=0, capture_graph=not args.no_graph,
+                       camera=args.camera)
     build = time.perf_counter() - start
     if print_header:
-        print(f"{args.env} on {device_name(env.sim_device)}, graph capture {'off' if args.no_graph else 'on'}")
+        camera = f", camera {args.camera[0]}x{args.camera[1]}" if args.camera else ""
+        print(f"{args.env} on {device_name(env.sim_device)}, graph capture {'off' if args.no_graph else 'on'}{camera}")
         print(HEADER)
     sync = (lambda: torch.cuda.synchronize(env.device)) if env.device.type == "cuda" else (lambda: None)
     generator = torch.Generator(device=env.device).manual_seed(0)

@@ -49,13 +49,14 @@ def check_camera(camera: object) -> tuple[int, int] | None:
 class WorldCamera:
     """Renders all worlds of ``model`` at ``width`` x ``height`` into :attr:`color` (packed RGBA)."""
 
-    def __init__(self, model: newton.Model, eyes_and_targets: list, width: int, height: int) -> None:
+    def __init__(self, model: newton.Model, viewpoints: list, width: int, height: int) -> None:
         self.model = model
+        self.viewpoints = list(viewpoints)  # (eye, target) of each world
         self.sensor = SensorCamera(model)
         self.sensor.create_default_light()
         device = model.device
         self.rays = SensorCamera.compute_camera_rays_pinhole(width, height, camera_fov=1.0, device=device)
-        self.transforms = wp.array([look_at(eye, target) for eye, target in eyes_and_targets], dtype=wp.transformf,
+        self.transforms = wp.array([look_at(eye, target) for eye, target in viewpoints], dtype=wp.transformf,
                                    device=device)
         self.views = wp.zeros(model.world_count, dtype=wp.int32, device=device)
         self.color = self.sensor.allocate_image_color(model.world_count, width, height)
