@@ -270,7 +270,7 @@ class _SpaceEnv(PointReach):
     "obs_space, error, match",
     [
         (spaces.Dict({"a": spaces.Dict({"b": spaces.Box(-1, 1, (2,))})}), NotImplementedError, "Nested"),
-        (spaces.Box(0, 255, (16, 16, 3), np.uint8), NotImplementedError, "image"),
+        (spaces.Box(0, 255, (16, 16, 3), np.uint8), ValueError, "use CnnPolicy"),
         (spaces.Dict({"a": spaces.Discrete(3)}), TypeError, "only Box"),
     ],
 )
