@@ -231,7 +231,7 @@ class NewtonVecEnv(VecEnv):
     def _allocate_buffers(self) -> None:
         W, dev = self.num_envs, self.sim_device
         self._all = wp.full(W, True, dtype=wp.bool, device=dev)
-        self._diverged_none = wp.zeros(W, dtype=wp.bool, device=dev)
+        self._no_world = wp.zeros(W, dtype=wp.bool, device=dev)
         self._solver_mask = wp.zeros(W + 1, dtype=wp.bool, device=dev)  # Newton's: the last entry is world -1
         self._ep_length = wp.zeros(W, dtype=wp.int32, device=dev)
         self._ep_return = wp.zeros(W, dtype=float, device=dev)
@@ -304,7 +304,7 @@ class NewtonVecEnv(VecEnv):
         for k, v in task.obs.items():  # the observation acted on: a diverged world's last finite one
             wp.launch(_copy_rows_kernel, dim=v.shape, device=self.sim_device, inputs=[v, self._terminal_obs[k]])
         if self._camera is not None:
-            self._camera.copy_into(self._terminal_image, self._diverged_none)
+            self._camera.copy_into(self._terminal_image, self._no_world)
         task.randomizer.step(self._state)
         task.apply_actions()
         self._simulate()
