@@ -52,7 +52,8 @@ class Trajectories:
 
 @dataclass
 class OpenLoopPrediction:
-    """Decoded predictions against the real observations, per key ``(N, context + horizon, dim)``.
+    """Decoded predictions against the real observations, per key ``(N, context + horizon, dim)``
+    (``(N, context + horizon, C, H, W)`` for an image key, in its stored range).
 
     The first ``context`` steps are posterior reconstructions, the rest open-loop predictions.
     """
@@ -66,7 +67,8 @@ class OpenLoopPrediction:
     def error(self) -> dict[str, np.ndarray]:
         """Per key, the mean absolute error (observation units) at open-loop steps 1..horizon, ``(horizon,)``."""
         c = self.context
-        return {k: np.abs(self.predicted[k][:, c:] - self.actual[k][:, c:]).mean(axis=(0, 2)) for k in self.actual}
+        errors = {k: np.abs(self.predicted[k][:, c:] - self.actual[k][:, c:]) for k in self.actual}
+        return {k: e.mean(axis=(0, *range(2, e.ndim))) for k, e in errors.items()}
 
     @property
     def mean_error(self) -> dict[str, float]:

@@ -11,6 +11,7 @@ from gymnasium import spaces
 
 from experiments.toy import PixelPointReach
 from sb3_dreamer import CnnPolicy, DreamerV3, MlpPolicy, MultiInputPolicy
+from sb3_dreamer.diagnostics import collect_trajectories, open_loop_prediction
 from sb3_dreamer.update import LossScales
 from sb3_dreamer.world_model import Latent
 from tests.conftest import TEST_KWARGS
@@ -91,6 +92,24 @@ def test_save_load_is_bit_exact_and_acts_the_same(fixture, request, tmp_path):
     assert np.array_equal(model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
 
 
+def test_open_loop_prediction_decodes_images_in_their_stored_range(image_model):
+    trajectories = collect_trajectories(image_model, PixelPointReach(), length=8, sequences=2)
+    prediction = open_loop_prediction(image_model, trajectories, context=4, horizon=4)
+    predicted = prediction.predicted["observation"]
+    assert predicted.shape == (2, 8, 3, 16, 16) and 0.0 <= predicted.min() and predicted.max() <= 255.0
+    assert prediction.error["observation"].shape == (4,)
+
+
+def test_a_replay_of_other_dtypes_is_refused(tmp_path):
+    image_model = DreamerV3("CnnPolicy", PixelPointReach(), seed=0, **IMAGE_KWARGS)
+    image_model.save_replay_buffer(tmp_path / "replay.pt")
+    float_env = PixelPointReach()
+    float_env.observation_space = spaces.Box(0.0, 1.0, (3, 16, 16), np.float32)
+    float_model = DreamerV3("CnnPolicy", float_env, seed=0, **IMAGE_KWARGS)
+    with pytest.raises(ValueError, match=r"torch\.uint8"):
+        float_model.load_replay_buffer(tmp_path / "replay.pt")
+
+
 def test_replay_save_load_keeps_the_uint8_images(image_model, tmp_path):
     image_model.save_replay_buffer(tmp_path / "replay.pt")
     other = DreamerV3("CnnPolicy", PixelPointReach(), seed=1, **IMAGE_KWARGS)
@@ -114,6 +133,8 @@ def test_channel_first_and_channel_last_build_the_same_shapes_and_act_alike():
     action_last, _ = last.predict(image, deterministic=True)
     action_transposed, _ = last.predict(image.transpose(0, 3, 1, 2), deterministic=True)
     assert np.array_equal(action_last, action_transposed)
+    single, _ = last.predict(image[0].transpose(2, 0, 1), deterministic=True)
+    assert single.shape == (1,) and np.array_equal(single, action_last[0])
 
 
 def test_a_float_image_in_unit_range_encodes_as_its_uint8_original():
