@@ -298,11 +298,11 @@ def test_empty_observation_spaces_are_refused(space, match):
 
 
 def test_a_policy_that_is_neither_an_alias_nor_a_class_is_named():
-    with pytest.raises(TypeError, match=r"policy must be one of \['MlpPolicy', 'MultiInputPolicy'\] or a "
-                                        r"DreamerPolicy class, got 42"):
+    with pytest.raises(TypeError, match=r"policy must be one of \['CnnPolicy', 'MlpPolicy', 'MultiInputPolicy'\] "
+                                        r"or a DreamerPolicy class, got 42"):
         DreamerV3(42, PointReach(), **TEST_KWARGS)
-    with pytest.raises(ValueError, match="unknown policy policy='CnnPolicy'"):
-        DreamerV3("CnnPolicy", PointReach(), **TEST_KWARGS)
+    with pytest.raises(ValueError, match="unknown policy policy='CnnLstmPolicy'"):
+        DreamerV3("CnnLstmPolicy", PointReach(), **TEST_KWARGS)
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="the warning is for machines without a CUDA device")
