@@ -10,7 +10,8 @@ and so does a still robot (zero action, observed by the same posterior); at ever
 head reads the posterior of the new observation, and its mean is printed beside the mean reward
 that actually arrived (in the agent's reward units), with their mean absolute gap and the final
 progress. If the head ranks the still robot above the policy on the broken robot, adaptation in
-imagination learns to stop.
+imagination learns to stop. On a Newton task the broken robot also runs the failure-aware reference
+(``aware``, ``experiments.task_baselines``): how the head rates the behaviour adaptation should find.
 """
 
 from __future__ import annotations
@@ -24,31 +25,43 @@ import torch
 
 from experiments.adaptation import CHECKPOINTS
 from experiments.cli import non_negative_int, positive_int, task_option
-from experiments.tasks import DEGRADATIONS, make_env
+from experiments.task_baselines import TASKS, aware_policy
+from experiments.tasks import DEGRADATIONS, TASK_OPTIONS, make_env, observation_scaler
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.world_model import Latent
 
+BEHAVIOURS = ("policy", "still", "aware")
+"""Who acts: the agent, zero action, or the task's failure-aware reference (``experiments.task_baselines``)."""
 
-def reward_reading(checkpoint: pathlib.Path, task: str, broken: bool, still: bool, worlds: int, steps: int,
+
+def reward_reading(checkpoint: pathlib.Path, task: str, broken: bool, behaviour: str, worlds: int, steps: int,
                    seed: int, options: dict[str, Any] | None = None) -> dict[str, float]:
     """Mean reward, mean reward-head prediction, their mean absolute gap and the final progress
-    over ``steps`` steps of the agent (or of zero action, ``still``) on ``worlds`` worlds."""
+    over ``steps`` steps of ``behaviour`` on ``worlds`` worlds, observed by the agent's posterior."""
+    if behaviour not in BEHAVIOURS:
+        raise ValueError(f"behaviour must be one of {BEHAVIOURS}, got {behaviour!r}")
     env = make_env(task, broken=broken, num_envs=worlds, seed=seed, randomize=False, device="cpu", **(options or {}))
     model = DreamerV3.load(checkpoint, env=env, device="cpu")
+    reference = aware_policy(task, {**TASK_OPTIONS.get(task, {}), **(options or {})}) if behaviour == "aware" else None
+    scaler = observation_scaler(env)
     policy = model.policy
     size = policy.model_size
     obs, state, starts = env.reset(), None, np.ones(worlds, dtype=bool)
     predicted, real, rewards = [], [], None
-    for _ in range(steps):
+    for step in range(steps):
         action, state = model.predict(obs, state, starts, deterministic=True)
         latent = Latent(torch.as_tensor(state[0]), torch.as_tensor(state[1]).reshape(worlds, size.stoch, size.classes))
         if rewards is not None:
             with torch.no_grad():
                 predicted.append(policy.world_model.reward_head.mean(latent.features()).numpy())
             real.append(np.where(starts, np.nan, rewards))  # a reset's first observation brings no reward
-        if still:
+        if behaviour == "still":
             action = np.zeros_like(action)
-            state = (state[0], state[1], np.zeros_like(state[2]))  # the posterior sees the action taken
+        elif reference is not None:
+            task_obs = obs if scaler is None else scaler.unscale(obs)
+            action, _ = reference.predict(task_obs, None if step == 0 else True)
+        if behaviour != "policy":
+            state = (state[0], state[1], np.asarray(action, np.float32))  # the posterior sees the action taken
         obs, rewards, starts, infos = env.step(action)
     env.close()
     predicted, real = np.concatenate(predicted), np.concatenate(real)
@@ -74,12 +87,12 @@ def main(argv: list[str] | None = None) -> dict[tuple[bool, bool], dict[str, flo
           f"{args.worlds} worlds x {args.steps} steps")
     print(f"  {'robot':28s} {'behaviour':8s} {'reward':>8s} {'head':>8s} {'|gap|':>8s} {'progress':>9s}")
     for broken in (False, True):
-        for still in (False, True):
-            r = reward_reading(checkpoint, args.task, broken, still, args.worlds, args.steps, args.seed,
+        for behaviour in BEHAVIOURS if broken and args.task in TASKS else BEHAVIOURS[:2]:
+            r = reward_reading(checkpoint, args.task, broken, behaviour, args.worlds, args.steps, args.seed,
                                dict(args.option))
-            results[broken, still] = r
+            results[broken, behaviour] = r
             robot = DEGRADATIONS[args.task] if broken else "nominal"
-            print(f"  {robot:28s} {'still' if still else 'policy':8s} {r['reward']:8.3f} {r['predicted']:8.3f} "
+            print(f"  {robot:28s} {behaviour:8s} {r['reward']:8.3f} {r['predicted']:8.3f} "
                   f"{r['gap']:8.3f} {r['progress']:9.3f}", flush=True)
     return results
 

@@ -12,13 +12,14 @@ from experiments.diagnose_reward import reward_reading
 
 
 def test_reward_head_reading_tracks_the_nominal_robot_and_shows_the_broken_one():
-    def read(broken: bool, still: bool) -> dict[str, float]:
-        return reward_reading(CHECKPOINTS / "PointReach.zip", "PointReach", broken, still, worlds=4, steps=60, seed=0)
+    def read(broken: bool, behaviour: str) -> dict[str, float]:
+        return reward_reading(CHECKPOINTS / "PointReach.zip", "PointReach", broken, behaviour, worlds=4, steps=60,
+                              seed=0)
 
-    nominal, still = read(False, False), read(False, True)
+    nominal, still = read(False, "policy"), read(False, "still")
     assert abs(nominal["predicted"] - nominal["reward"]) < 0.05 and nominal["gap"] < 0.15  # measured 0.011, 0.073
-    assert still == read(True, True)  # a still point does not use its (reversed) motor
-    broken = read(True, False)
+    assert still == read(True, "still")  # a still point does not use its (reversed) motor
+    broken = read(True, "policy")
     assert broken["reward"] < still["reward"] - 1.0 and broken["progress"] < 0.2  # it drives away
 
 
@@ -52,10 +53,24 @@ def test_diagnose_reward_passes_the_task_options_to_every_env(monkeypatch, capsy
 
     seen = []
 
-    def fake_reading(checkpoint, task, broken, still, worlds, steps, seed, options):
-        seen.append(options)
+    def fake_reading(checkpoint, task, broken, behaviour, worlds, steps, seed, options):
+        seen.append((broken, behaviour, options))
         return {"reward": 0.0, "predicted": 0.0, "gap": 0.0, "progress": 0.0}
 
     monkeypatch.setattr(diagnose_reward, "reward_reading", fake_reading)
     diagnose_reward.main(["--task", "OrbitalNavigation-v0", "--option", "track_attitude=True"])
-    assert seen == [{"track_attitude": True}] * 4
+    options = {"track_attitude": True}
+    assert seen == [(False, "policy", options), (False, "still", options),  # the failure-aware reference too
+                    (True, "policy", options), (True, "still", options), (True, "aware", options)]
+
+
+def test_the_failure_aware_reference_acts_in_the_reward_reading():
+    """On the broken spacecraft the re-allocating controller tracks the target where zero action does not."""
+    def read(behaviour: str) -> dict[str, float]:
+        return reward_reading(CHECKPOINTS / "OrbitalNavigation-v0.zip", "OrbitalNavigation-v0", True, behaviour,
+                              worlds=2, steps=60, seed=0)
+
+    aware, still = read("aware"), read("still")
+    assert aware["progress"] > still["progress"] + 0.3 and aware["reward"] > still["reward"], (aware, still)
+    with pytest.raises(ValueError, match="behaviour must be one of"):
+        read("parked")
