@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from experiments.cli import positive_int
+from experiments.cli import non_negative_int, positive_int
 from experiments.curves import LearningCurve, evaluate_episodes, plot_curves
 from experiments.toy import PixelPointReach
 from sb3_dreamer import DreamerV3, presets
@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--steps", type=positive_int, default=3000)
     parser.add_argument("--every", type=positive_int, default=250)
     parser.add_argument("--size", type=positive_int, default=16, help="image side in pixels")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("docs/results/pixel_reach"))
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
