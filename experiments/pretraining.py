@@ -105,17 +105,16 @@ def pretrain(protocol: Protocol, task: str, steps: int, num_envs: int, seed: int
         callback.insert(0, CheckpointEvery(run, checkpoint_every, replay=checkpoint_replay, metadata=settings))
     fresh = not resumed and init is None
     noise = protocol.demonstration_noise.get(task, 0.0)
+    demo = in_task_units(task_baselines.demonstrator(task, task_options), env) if demo_steps else None
     if (resumed or init is not None) and len(model.replay_buffer) == 0:
         refill = {"callback": callback, "tb_log_name": task, "reset_num_timesteps": False,
                   "progress_bar": progress_bar}
-        if demo_steps:
-            demo = in_task_units(task_baselines.demonstrator(task, task_options), env)
+        if demo is not None:
             model.fill_replay(min(demo_steps, max(steps - model.num_timesteps, 0)), demonstrator=demo,
                               action_noise=noise, **refill)
         model.fill_replay(min(refill_steps, max(steps - model.num_timesteps, 0)), **refill)
     shown = 0 if resumed else max(min(demo_steps, steps) - model.num_timesteps, 0)
     if shown:
-        demo = in_task_units(task_baselines.demonstrator(task, task_options), env)
         model.learn_from_demonstrations(demo, shown, action_noise=noise, callback=callback,
                                         tb_log_name=task, reset_num_timesteps=fresh, progress_bar=progress_bar)
         fresh = False

@@ -14,23 +14,18 @@ import math
 import torch
 from torch import nn
 
-from sb3_dreamer.nn import BlockLinear, Linear, NormLinear, rms_norm, trunc_normal_fan_in_
+from sb3_dreamer.nn import BlockLinear, Linear, NormLinear, RMSNorm, trunc_normal_fan_in_
 from sb3_dreamer.presets import ModelSize
 
 #: Channel groups of the decoder's block-diagonal projection from ``deter`` (official ``bspace``).
 SPATIAL_BLOCKS = 8
 
 
-class ChannelRMSNorm(nn.Module):
+class ChannelRMSNorm(RMSNorm):
     """RMSNorm over the channels of each pixel of an (N, C, H, W) map, with a learned scale."""
 
-    def __init__(self, channels: int, eps: float = 1e-4) -> None:
-        super().__init__()
-        self.eps = eps
-        self.scale = nn.Parameter(torch.ones(channels))
-
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return rms_norm(x.movedim(1, -1), self.scale, self.eps).movedim(-1, 1)
+        return super().forward(x.movedim(1, -1)).movedim(-1, 1)
 
 
 class Conv2d(nn.Conv2d):

@@ -30,11 +30,11 @@ from sb3_dreamer.update import DreamerUpdate, LossScales
 from sb3_dreamer.validation import (
     check_adaptation_arguments,
     check_capacity,
+    check_demonstration,
     check_device,
     check_learn_arguments,
     check_model_arguments,
     check_policy,
-    check_real,
     check_seed,
     make_config,
 )
@@ -411,12 +411,11 @@ class DreamerV3(BaseAlgorithm):
         and the critic know the states a competent policy reaches before the actor can reach them.
         ``action_noise`` (std, in the normalised [-1, 1] action space) widens what is shown.
         """
-        if not callable(demonstrator):
-            raise TypeError(f"demonstrator must be callable (observations, episode_starts) -> actions, "
-                            f"got {demonstrator!r}")
+        if demonstrator is None:
+            raise TypeError("demonstrator must be callable (observations, episode_starts) -> actions, got None")
+        check_demonstration(demonstrator, action_noise)
         if not isinstance(self.action_space, spaces.Box):
             raise TypeError(f"learn_from_demonstrations needs a Box action space, got {self.action_space}")
-        check_real("action_noise", action_noise, 0.0)
         return self._learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar,
                            action_noise=action_noise, demonstrator=demonstrator)
 
@@ -438,10 +437,7 @@ class DreamerV3(BaseAlgorithm):
         first thousands of updates on the few sequences collected so far, which can undo what the
         model had learnt; filled first, the replay again holds data of the policy being trained.
         """
-        if demonstrator is not None and not callable(demonstrator):
-            raise TypeError(f"demonstrator must be callable (observations, episode_starts) -> actions, "
-                            f"got {demonstrator!r}")
-        check_real("action_noise", action_noise, 0.0)
+        check_demonstration(demonstrator, action_noise)
         return self._learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar,
                            train=False, action_noise=action_noise, demonstrator=demonstrator)
 

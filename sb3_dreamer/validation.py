@@ -210,6 +210,14 @@ def check_learn_arguments(total_timesteps: Any, log_interval: Any, tb_log_name: 
     return total
 
 
+def check_demonstration(demonstrator: Any, action_noise: Any) -> None:
+    """A demonstrator (a callable, or None for the actor) and the action noise added to what acts."""
+    if demonstrator is not None and not callable(demonstrator):
+        raise TypeError(f"demonstrator must be callable (observations, episode_starts) -> actions, "
+                        f"got {demonstrator!r}")
+    check_real("action_noise", action_noise, 0.0)
+
+
 def check_adaptation_arguments(minutes: Any, steps: Any, train_ratio: Any, world_model_lr: Any,
                                actor_critic_lr: Any, action_noise: Any, policy_anchor: Any, log_interval: Any,
                                tb_log_name: Any) -> None:
