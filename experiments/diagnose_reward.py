@@ -71,7 +71,7 @@ def reward_reading(checkpoint: pathlib.Path, task: str, broken: bool, behaviour:
             "progress": float(np.mean([info["progress"] for info in infos]))}
 
 
-def main(argv: list[str] | None = None) -> dict[tuple[bool, bool], dict[str, float]]:
+def main(argv: list[str] | None = None) -> dict[tuple[bool, str], dict[str, float]]:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--task", choices=sorted(DEGRADATIONS), default="PlanetaryTraversal-v0")
     parser.add_argument("--checkpoint", type=pathlib.Path, help="default: examples/checkpoints/<task>.zip")
