@@ -48,13 +48,24 @@ class Actor(nn.Module):
         mean_raw, std_raw = x.chunk(2, -1)
         return bounded_normal_params(mean_raw, std_raw, self.config.actor_min_std, self.config.actor_max_std)
 
-    def sample(self, features: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+    def sample(self, features: torch.Tensor, deterministic: bool = False,
+               noise: torch.Tensor | None = None) -> torch.Tensor:
+        """An action per state; ``noise`` is drawn here when None: N(0, 1) of the action's shape
+        for Box actions, uniform of the logits' shape for Discrete ones."""
         a, b = self._params(features)
         if self.discrete:
             if deterministic:
                 return nn.functional.one_hot(a.argmax(-1), self.action_dim).float()
-            return sample_onehot(a).detach()
-        return a if deterministic else a + b * torch.randn_like(a)
+            return sample_onehot(a, noise).detach()
+        if deterministic:
+            return a
+        return a + b * (torch.randn_like(a) if noise is None else noise)
+
+    def noise(self, *lead: int, device: torch.device) -> torch.Tensor:
+        """The noise of :meth:`sample` for ``lead`` states at once."""
+        if self.discrete:
+            return torch.rand(*lead, self.action_dim, device=device)
+        return torch.randn(*lead, self.action_dim, device=device)
 
     def kl_to(self, anchor: Actor, features: torch.Tensor) -> torch.Tensor:
         """KL(pi(. | s) || anchor(. | s)) per state: how far this actor's action distribution has
@@ -151,36 +162,43 @@ class Behavior(nn.Module):
                                         config.retnorm_high)
         self.imagine_loop_step = self.imagine_step
         self.imagination_loss_run = self.imagination_loss
+        self.replay_loss_run = self.replay_loss
 
     def compile_loops(self, enabled: bool = True) -> None:
         """Run :meth:`imagine`'s per-step function through ``torch.compile`` (see RSSM.compile_loops),
-        and :meth:`imagination_loss` too (``imagination_loss_run``): its heads over every imagined
+        and :meth:`imagination_loss` and :meth:`replay_loss` too (``*_run``): their heads over every
         state are memory-bound chains of small ops (255-bin softmaxes, two-hot targets) that
         inductor fuses, backward included."""
         self.imagine_loop_step = torch.compile(self.imagine_step, dynamic=False) if enabled else self.imagine_step
         self.imagination_loss_run = (torch.compile(self.imagination_loss, dynamic=False) if enabled
                                      else self.imagination_loss)
+        self.replay_loss_run = torch.compile(self.replay_loss, dynamic=False) if enabled else self.replay_loss
 
-    def imagine_step(self, rssm: RSSM, state: Latent, step: RecurrentStep) -> tuple[torch.Tensor, Latent]:
-        """The actor's action in ``state`` and the prior state it leads to."""
-        action = self.actor.sample(state.features())
-        return action, rssm.imagine_step(state, action, step)
+    def imagine_step(self, rssm: RSSM, state: Latent, step: RecurrentStep, action_noise: torch.Tensor,
+                     latent_noise: torch.Tensor) -> tuple[torch.Tensor, Latent]:
+        """The actor's action in ``state`` and the prior state it leads to, from the given noise."""
+        action = self.actor.sample(state.features(), noise=action_noise)
+        return action, rssm.imagine_step(state, action, step, latent_noise)
 
     @torch.no_grad()
     def imagine(self, rssm: RSSM, start: Latent, horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
         """Roll the prior forward ``horizon`` steps under the actor from ``start`` states.
 
         No gradient flows through imagination (the recipe's ``ac_grads=False``), so the rollout
-        runs without autograd. Returns features (N, H+1, F) and the action taken at each (N, H+1, A).
+        runs without autograd; the noise of every step is drawn before the loop, in two calls.
+        Returns features (N, H+1, F) and the action taken at each (N, H+1, A).
         """
         state = start.detach()
         step = rssm.sequence_model.stepper()
+        n, device = state.deter.shape[0], state.deter.device
+        action_noise = self.actor.noise(n, horizon + 1, device=device)
+        latent_noise = torch.rand(n, horizon, *state.stoch.shape[1:], device=device)
         feats, actions = [state.features()], []
-        for _ in range(horizon):
-            action, state = self.imagine_loop_step(rssm, state, step)
+        for t in range(horizon):
+            action, state = self.imagine_loop_step(rssm, state, step, action_noise[:, t], latent_noise[:, t])
             actions.append(action)
             feats.append(state.features())
-        actions.append(self.actor.sample(feats[-1]))
+        actions.append(self.actor.sample(feats[-1], noise=action_noise[:, horizon]))
         return torch.stack(feats, 1), torch.stack(actions, 1)
 
     def imagination_loss(

@@ -4,8 +4,8 @@
 (B, T + 1) (one step of replay context, then T trained steps), back-propagates, steps LaProp and
 the slow critic. The step has static shapes and no host syncs, so on CUDA it is captured once in
 a CUDA graph and replayed afterwards, its forward runs in bf16 autocast, and the per-step functions
-of its two loops over time (posterior and imagination) and the imagination losses go through
-``torch.compile``.
+of its two loops over time (posterior and imagination), the world model's losses on the posterior
+states, the imagination losses and the replay critic loss go through ``torch.compile``.
 """
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ def dreamer_loss(policy: DreamerPolicy, batch: dict[str, torch.Tensor], scales: 
     replay_critic = scales.repval and "reward" in seq
     post_feats = post.features() if replay_critic or scales.bc else None  # reward-free adaptation needs neither
     if replay_critic:
-        repval = behavior.replay_loss(
+        repval = behavior.replay_loss_run(
             post_feats[:, -K:],
             seq["reward"][:, -K:],
             seq["is_last"][:, -K:],
@@ -139,7 +139,7 @@ class DreamerUpdate:
         return post, self._reduce_metrics(metrics)
 
     def _compile_loops(self, enabled: bool) -> None:
-        self.policy.world_model.rssm.compile_loops(enabled)
+        self.policy.world_model.compile_loops(enabled)
         self.policy.behavior.compile_loops(enabled)
 
     def _first_step(self, batch: dict[str, torch.Tensor]) -> tuple[Latent, dict[str, torch.Tensor]]:

@@ -31,6 +31,7 @@ from sb3_dreamer.distributions import (
 from sb3_dreamer.nn import MLP, BlockLinear, Linear, NormLinear, RMSNorm, block_matmul, rms_norm
 from sb3_dreamer.observations import ObservationSpec, image_shape, stages
 from sb3_dreamer.presets import DreamerConfig, ModelSize
+from sb3_dreamer.scan import ObserveScan, ScanShape, ScanSteps
 
 
 @dataclass
@@ -187,11 +188,13 @@ class RSSM(nn.Module):
         self.dynamics_predictor = LatentHead(size.deter, size, layers=2)
         self.posterior = LatentHead(size.deter + token_dim, size, layers=1)
         self.observe_loop_step = self.observe_step
+        self.scan_steps = ScanSteps()
 
     def compile_loops(self, enabled: bool = True) -> None:
-        """Run :meth:`observe`'s per-step function through ``torch.compile`` (or back to eager),
-        which fuses its few dozen small kernels into a handful: the loop over time is launch-bound."""
+        """Run :meth:`observe`'s per-step functions through ``torch.compile`` (or back to eager),
+        which fuses their few dozen small kernels into a handful: the loop over time is launch-bound."""
         self.observe_loop_step = torch.compile(self.observe_step, dynamic=False) if enabled else self.observe_step
+        self.scan_steps = ScanSteps.compiled() if enabled else ScanSteps()
 
     def initial(self, batch: int, device: torch.device, dtype: torch.dtype = torch.float32) -> Latent:
         return Latent(
@@ -227,24 +230,64 @@ class RSSM(nn.Module):
     def observe(
         self, state: Latent, prev_actions: torch.Tensor, tokens: torch.Tensor, is_first: torch.Tensor
     ) -> tuple[Latent, torch.Tensor]:
-        """Posterior states and logits over (B, T) sequences."""
+        """Posterior states and logits over (B, T) sequences.
+
+        In float32 the loop is one :class:`~sb3_dreamer.scan.ObserveScan` node (its backward by
+        hand, weight gradients over all steps at once); under autocast it is autograd through
+        :meth:`observe_step`, whose casts the scan does not reproduce.
+        """
+        if not torch.is_autocast_enabled(tokens.device.type):
+            return self.observe_scan(state, prev_actions, tokens, is_first)
         step = self.sequence_model.stepper()
         deters, stochs, logits = [], [], []
         for t in range(tokens.shape[1]):
-            state, logit = self.observe_loop_step(state, prev_actions[:, t], tokens[:, t], is_first[:, t], step=step)
+            # The first step runs eagerly: its state carries no gradient, so compiling it would
+            # build a second graph for one call per update.
+            observe_step = self.observe_step if t == 0 else self.observe_loop_step
+            state, logit = observe_step(state, prev_actions[:, t], tokens[:, t], is_first[:, t], step=step)
             deters.append(state.deter)
             stochs.append(state.stoch)
             logits.append(logit)
         return Latent(torch.stack(deters, 1), torch.stack(stochs, 1)), torch.stack(logits, 1)
 
-    def imagine_step(self, state: Latent, action: torch.Tensor, step: RecurrentStep | None = None) -> Latent:
+    def scan_parameters(self) -> tuple[nn.Parameter, ...]:
+        """The parameters :class:`~sb3_dreamer.scan.ObserveScan` takes, in its order."""
+        seq, post = self.sequence_model, self.posterior
+        return (seq.deter_in[0].weight, seq.deter_in[0].bias, seq.deter_in[1].scale,
+                seq.stoch_in[0].weight, seq.stoch_in[0].bias, seq.stoch_in[1].scale,
+                seq.hidden.weight, seq.hidden.bias, seq.hidden_norm.scale, seq.gates.weight, seq.gates.bias,
+                post.mlp[0][0].weight, post.mlp[0][1].scale, post.out.weight, post.out.bias)
+
+    def observe_scan(
+        self, state: Latent, prev_actions: torch.Tensor, tokens: torch.Tensor, is_first: torch.Tensor
+    ) -> tuple[Latent, torch.Tensor]:
+        """:meth:`observe` as one :class:`~sb3_dreamer.scan.ObserveScan`: the masked action
+        projection and the token half of the posterior's first layer for all steps first, then the
+        loop, with every step's Gumbel noise drawn up front."""
+        seq, first = self.sequence_model, self.posterior.mlp[0][0]
+        size = self.size
+        keep = (~is_first).to(tokens.dtype).transpose(0, 1).unsqueeze(-1)
+        action_x = seq.action_in(SequenceModel.squash_action(prev_actions).transpose(0, 1) * keep)
+        token_x = nn.functional.linear(tokens.transpose(0, 1), first.weight[:, size.deter:], first.bias)
+        uniform = torch.rand(*tokens.shape[:2], size.stoch, size.classes, device=tokens.device, dtype=tokens.dtype)
+        gumbel = -torch.log(-torch.log(uniform.clamp_(1e-20, 1.0))).transpose(0, 1)
+        shape = ScanShape(size.stoch, size.classes, size.blocks, seq.deter_in[1].eps, seq.hidden_norm.eps,
+                          self.posterior.mlp[0][1].eps, self.unimix)
+        deter, stoch, logits = ObserveScan.apply(shape, self.scan_steps, state.deter, state.stoch.flatten(-2), keep,
+                                                 action_x, token_x, gumbel, *self.scan_parameters())
+        latent_shape = (size.stoch, size.classes)
+        return (Latent(deter.transpose(0, 1), stoch.transpose(0, 1).unflatten(-1, latent_shape)),
+                logits.transpose(0, 1).unflatten(-1, latent_shape))
+
+    def imagine_step(self, state: Latent, action: torch.Tensor, step: RecurrentStep | None = None,
+                     uniform: torch.Tensor | None = None) -> Latent:
         """One prior step: advance the sequence model and sample z from the dynamics predictor.
 
-        ``step`` as in :meth:`observe_step`.
+        ``step`` as in :meth:`observe_step`; ``uniform`` the sample's noise (``sample_onehot``).
         """
         step = step if step is not None else self.sequence_model.stepper()
         deter = step(state.deter, state.stoch.flatten(-2), action)
-        stoch = sample_onehot(self.log_probs(self.dynamics_predictor(deter)))
+        stoch = sample_onehot(self.log_probs(self.dynamics_predictor(deter)), uniform)
         return Latent(deter, stoch.to(deter.dtype))
 
     def kl_losses(self, post_logits: torch.Tensor, prior_logits: torch.Tensor, free_nats: float):
@@ -400,6 +443,7 @@ class WorldModel(nn.Module):
         self.decoder = Decoder(specs, size)
         self.reward_head = TwoHotHead(self.feat_dim, size.units, size.head_layers, size.bins)
         self.continue_head = ContinueHead(self.feat_dim, size.units, size.head_layers)
+        self.posterior_loss_run = self.posterior_loss
 
     def loss(
         self,
@@ -413,10 +457,25 @@ class WorldModel(nn.Module):
         A term whose scale is zero is not computed at all, so a reward-free batch may carry no
         reward entry and frozen heads see no forward pass.
         """
-        cfg = self.config
         obs = {k: batch[k] for k in self.encoder.keys}
         tokens = self.encoder(obs)
         post, post_logits = self.rssm.observe(start, prev_actions, tokens, batch["is_first"])
+        targets = {k: batch[k] for k in ("reward", "is_terminal") if k in batch}
+        total, metrics = self.posterior_loss_run(post, post_logits, obs, targets, scales)
+        return WorldModelOutput(total, post, metrics)
+
+    def compile_loops(self, enabled: bool = True) -> None:
+        """The RSSM's loops (:meth:`RSSM.compile_loops`) and :meth:`posterior_loss` through
+        ``torch.compile``, or back to eager: the loss's heads over every posterior state are chains
+        of small ops (KL over 32 categoricals, 255-bin two-hot) that inductor fuses, backward included."""
+        self.rssm.compile_loops(enabled)
+        self.posterior_loss_run = torch.compile(self.posterior_loss, dynamic=False) if enabled else self.posterior_loss
+
+    def posterior_loss(self, post: Latent, post_logits: torch.Tensor, obs: dict[str, torch.Tensor],
+                       targets: dict[str, torch.Tensor], scales: dict[str, float]):
+        """The loss terms read from the posterior states: KL to the prior, reconstruction, reward
+        and continue; the weighted total and metrics."""
+        cfg = self.config
         prior_logits = self.rssm.dynamics_predictor(post.deter)
         dyn, rep, metrics = self.rssm.kl_losses(post_logits, prior_logits, cfg.free_nats)
         feats = post.features()
@@ -424,10 +483,10 @@ class WorldModel(nn.Module):
         if scales.get("rec", 0.0):
             losses["rec"] = self.decoder.loss(feats, obs)
         if scales.get("rew", 0.0):
-            losses["rew"] = self.reward_head.loss(feats, batch["reward"])
+            losses["rew"] = self.reward_head.loss(feats, targets["reward"])
         if scales.get("con", 0.0):
-            cont = (1.0 - batch["is_terminal"].float()) * (1.0 - 1.0 / cfg.horizon)
+            cont = (1.0 - targets["is_terminal"].float()) * (1.0 - 1.0 / cfg.horizon)
             losses["con"] = bernoulli_nll(self.continue_head.logits(feats), cont)
         total = sum(scales.get(k, 0.0) * v.mean() for k, v in losses.items())
         metrics.update({f"loss_{k}": v.detach().mean() for k, v in losses.items()})
-        return WorldModelOutput(total, post, metrics)
+        return total, metrics

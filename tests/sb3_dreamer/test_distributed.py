@@ -36,24 +36,31 @@ LEARN_STEPS = 200  # global env steps: 100 per rank, about 30 synchronous update
 
 
 class SharedNoise(TorchFunctionMode):
-    """Common random numbers over ranks: call ``i`` draws a (world * n, ...) tensor from seed ``i``
-    and returns rows ``rank * n .. (rank + 1) * n``, so one process with the union batch sees the same
-    noise per sequence as the ranks do."""
+    """Common random numbers over ranks: call ``i`` of ``rand(_like)``/``randn(_like)`` draws a
+    (world * n, ...) tensor from seed ``i`` and returns rows ``rank * n .. (rank + 1) * n`` (the
+    update draws all its noise with the batch's rows first), so one process with the union batch
+    sees the same noise per sequence as the ranks do."""
 
     def __init__(self, rank: int, world: int) -> None:
         super().__init__()
         self.rank, self.world, self.calls = rank, world, 0
 
     def __torch_function__(self, func, types, args=(), kwargs=None):
-        if func not in (torch.rand_like, torch.randn_like):
-            return func(*args, **(kwargs or {}))
-        like = args[0]
+        kwargs = kwargs or {}
+        if func in (torch.rand_like, torch.randn_like):
+            like = args[0]
+            shape, dtype, device = like.shape, like.dtype, like.device
+        elif func in (torch.rand, torch.randn) and "generator" not in kwargs:
+            shape = torch.Size(args[0] if len(args) == 1 and not isinstance(args[0], int) else args)
+            dtype, device = kwargs.get("dtype") or torch.get_default_dtype(), kwargs.get("device")
+        else:
+            return func(*args, **kwargs)
         self.calls += 1
         generator = torch.Generator().manual_seed(self.calls)
-        draw = torch.rand if func is torch.rand_like else torch.randn
-        n = like.shape[0]
-        full = draw((self.world * n, *like.shape[1:]), generator=generator, dtype=like.dtype)
-        return full[self.rank * n:(self.rank + 1) * n].to(like.device)
+        draw = torch.rand if func in (torch.rand_like, torch.rand) else torch.randn
+        n = shape[0]
+        full = draw((self.world * n, *shape[1:]), generator=generator, dtype=dtype)
+        return full[self.rank * n:(self.rank + 1) * n].to(device)
 
 
 def global_batch(model: DreamerV3) -> dict[str, torch.Tensor]:

@@ -51,3 +51,47 @@ def test_parameters_without_gradient_are_untouched():
 def test_bad_settings_raise():
     with pytest.raises(ValueError, match="betas"):
         LaProp([torch.nn.Parameter(torch.ones(1))], beta1=1.0)
+
+
+def _per_tensor_only(monkeypatch):
+    monkeypatch.setattr(LaProp, "_flat_moments", lambda self, index, params: None)
+
+
+@pytest.mark.parametrize("agc", [0.3, 0.0])
+def test_flat_moments_match_the_per_tensor_update(agc, monkeypatch):
+    """The flat path (every tensor has a gradient) against the per-tensor foreach path, over steps
+    that cross the warm-up, with a state dict round trip in the middle."""
+    gen = torch.Generator().manual_seed(0)
+    shapes = [(3, 4), (4,), (2, 2, 5), (1,)]
+    start = [torch.randn(s, generator=gen) for s in shapes]
+    grads = [[torch.randn(s, generator=gen) * 10 ** i for s in shapes] for i in range(6)]
+
+    def run(flat: bool) -> list[torch.Tensor]:
+        with monkeypatch.context() as patch:
+            if not flat:
+                _per_tensor_only(patch)
+            params = [torch.nn.Parameter(t.clone()) for t in start]
+            opt = LaProp(params, lr=0.1, agc=agc, warmup=3)
+            for i, step_grads in enumerate(grads):
+                if i == 3:
+                    state = opt.state_dict()
+                    opt = LaProp(params, lr=0.1, agc=agc, warmup=3)
+                    opt.load_state_dict(state)
+                for p, g in zip(params, step_grads):
+                    p.grad = g.clone()
+                opt.step()
+            return [p.detach() for p in params] + [opt.state[p]["nu"] for p in params]
+
+    for a, b in zip(run(True), run(False)):
+        torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-7)
+
+
+def test_flat_moments_back_the_per_tensor_state():
+    params = [torch.nn.Parameter(torch.ones(3)), torch.nn.Parameter(torch.ones(2, 2))]
+    opt = LaProp(params, lr=0.1, warmup=0)
+    for p in params:
+        p.grad = torch.ones_like(p)
+    opt.step()
+    flat = opt._flat[0]
+    assert opt.state[params[1]]["nu"].data_ptr() == flat.nu[3:].data_ptr()
+    assert opt.state[params[0]]["step"] is opt.state[params[1]]["step"]
