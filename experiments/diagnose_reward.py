@@ -10,8 +10,10 @@ and so does a still robot (zero action, observed by the same posterior); at ever
 head reads the posterior of the new observation, and its mean is printed beside the mean reward
 that actually arrived (in the agent's reward units), with their mean absolute gap and the final
 progress. If the head ranks the still robot above the policy on the broken robot, adaptation in
-imagination learns to stop. On a Newton task the broken robot also runs the failure-aware reference
-(``aware``, ``experiments.task_baselines``): how the head rates the behaviour adaptation should find.
+imagination learns to stop. On a Newton task both robots also run the failure-aware reference
+(``aware``, ``experiments.task_baselines``): on the broken robot, how the head rates the behaviour
+adaptation should find; on the nominal one, the same behaviour without the failure, a control for
+whether the head misreads the behaviour or the failure.
 """
 
 from __future__ import annotations
@@ -87,7 +89,7 @@ def main(argv: list[str] | None = None) -> dict[tuple[bool, str], dict[str, floa
           f"{args.worlds} worlds x {args.steps} steps")
     print(f"  {'robot':28s} {'behaviour':8s} {'reward':>8s} {'head':>8s} {'|gap|':>8s} {'progress':>9s}")
     for broken in (False, True):
-        for behaviour in BEHAVIOURS if broken and args.task in TASKS else BEHAVIOURS[:2]:
+        for behaviour in BEHAVIOURS if args.task in TASKS else BEHAVIOURS[:2]:
             r = reward_reading(checkpoint, args.task, broken, behaviour, args.worlds, args.steps, args.seed,
                                dict(args.option))
             results[broken, behaviour] = r

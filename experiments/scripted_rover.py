@@ -58,7 +58,6 @@ class ScriptedRover:
         self.max_steer = max_steer
         self.drive = drive
         self.suspension_target = np.zeros(4)
-        """Suspension targets [rad], one row or one per world."""
         if lift_seized_wheel:
             self.suspension_target[ROLL_FRONT - SUSPENSION.start] = LIFT_ROLL
 
@@ -76,34 +75,6 @@ class ScriptedRover:
         suspension_q = proprio[:, 6 + SUSPENSION.start:6 + SUSPENSION.stop]
         actions[:, SUSPENSION] = np.clip((self.suspension_target - suspension_q) / SUSPENSION_ACTION_SCALE, -1.0, 1.0)
         return actions
-
-
-class RollingRover:
-    """The scripted rover as a demonstrator that holds the front axle at a roll drawn anew for each
-    world's episode: neutral in half of them, uniform in [-|LIFT_ROLL|, |LIFT_ROLL|] rad in the
-    others, so pre-training also sees the rover drive with one front wheel lifted, the posture the
-    failure-aware rover needs (a reward head that never saw it misreads it, docs/tasks/planetary_traversal.md).
-
-    Args:
-        seed: seed of the roll draws.
-        rover: the controller whose suspension target it sets; the nominal ``ScriptedRover()`` if None.
-    """
-
-    def __init__(self, seed: int = 0, rover: ScriptedRover | None = None):
-        self.rover = rover or ScriptedRover()
-        self.rng = np.random.default_rng(seed)
-        self.front_roll = np.zeros(0)
-
-    def __call__(self, obs: dict[str, np.ndarray], episode_starts: np.ndarray) -> np.ndarray:
-        starts = np.asarray(episode_starts, dtype=bool)
-        if len(self.front_roll) != len(starts):
-            self.front_roll, starts = np.zeros(len(starts)), np.ones(len(starts), dtype=bool)
-        rolls = self.rng.uniform(-abs(LIFT_ROLL), abs(LIFT_ROLL), len(starts))
-        rolls[self.rng.random(len(starts)) < 0.5] = 0.0
-        self.front_roll = np.where(starts, rolls, self.front_roll)
-        self.rover.suspension_target = np.zeros((len(starts), 4))
-        self.rover.suspension_target[:, ROLL_FRONT - SUSPENSION.start] = self.front_roll
-        return self.rover(obs)
 
 
 def speed_along_line(env: NewtonVecEnv, elapsed: float) -> np.ndarray:

@@ -35,7 +35,7 @@ import numpy as np
 import torch
 
 from experiments.cli import non_negative_float, non_negative_int, positive_int, task_option
-from experiments.scripted_rover import RollingRover, ScriptedRover
+from experiments.scripted_rover import ScriptedRover
 from experiments.scripted_screwdriver import ScriptedScrewdriver
 from experiments.scripted_spacecraft import ScriptedSpacecraft
 from experiments.tasks import TASK_OPTIONS
@@ -114,12 +114,9 @@ def noisy_policy(policy: Policy, std: float, seed: int) -> Policy:
 def demonstrator(task_id: str, options: dict[str, Any] | None = None) -> Demonstrator:
     """The scripted controller of ``task_id`` as a ``DreamerV3.learn_from_demonstrations``
     demonstrator for envs made with ``options`` (the screwdriver reads their ``action_scale``);
-    the screwdriver's per-world state restarts with each world's episode, and the rover varies its
-    front roll per episode (``RollingRover``)."""
+    the screwdriver's per-world state restarts with each world's episode."""
     if task_id not in TASKS:
         raise ValueError(f"no scripted controller for {task_id!r}; the Newton tasks have one: {sorted(TASKS)}")
-    if task_id == "PlanetaryTraversal-v0":
-        return RollingRover()
     if task_id != "Screwdriving-v0":
         controller = scripted_policy(task_id).act
         return lambda obs, episode_starts: controller(obs)

@@ -60,7 +60,7 @@ def test_diagnose_reward_passes_the_task_options_to_every_env(monkeypatch, capsy
     monkeypatch.setattr(diagnose_reward, "reward_reading", fake_reading)
     diagnose_reward.main(["--task", "OrbitalNavigation-v0", "--option", "track_attitude=True"])
     options = {"track_attitude": True}
-    assert seen == [(False, "policy", options), (False, "still", options),  # the failure-aware reference too
+    assert seen == [(False, "policy", options), (False, "still", options), (False, "aware", options),
                     (True, "policy", options), (True, "still", options), (True, "aware", options)]
 
 
