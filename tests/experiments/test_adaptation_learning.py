@@ -17,7 +17,7 @@ from experiments.tasks import make_env
 from sb3_dreamer import DreamerV3
 from sb3_dreamer.evaluation import evaluate_progress
 
-SEEDS = (0, 1)
+SEEDS = (0, 1, 2, 3)
 #: Evaluation episodes per agent, on one fixed set of targets.
 EPISODES = 30
 
@@ -41,10 +41,11 @@ def _adapted(seed: int, mode: str) -> float:
 
 @pytest.mark.slow
 def test_reward_free_adaptation_beats_zero_shot_and_privileged_does_at_least_as_well():
-    # Measured on a 2-core x86-64 CPU (torch 2.13, one thread, 2026-12-18): zero-shot 0.158;
-    # reward-free 0.681 / 0.595 and privileged 0.803 / 0.638 for seeds 0 / 1 (417 s). An adaptation
-    # that fails outright settles at 0.24 (it learns to push one way and sits at the wall), so
-    # the mean clears zero-shot + 0.15 even if one seed of the two fails like that.
+    # Measured on a 2-core x86-64 CPU (torch 2.13, one thread, 2026-12-22): zero-shot 0.158;
+    # reward-free 0.361 / 0.235 / 0.256 / 0.562 and privileged 0.235 / 0.840 / 0.777 / 0.244 for
+    # seeds 0-3. An adaptation that fails outright settles at 0.24 (it learns to push one way and
+    # sits at the wall), in about half the seeds for either mode, so two seeds (the earlier
+    # test's) pass or fail by the draw; over four the means clear the bars.
     zero_shot = _score(DreamerV3.load(CHECKPOINTS / "PointReach.zip", env=_broken(0), device="cpu"))
     reward_free = np.array([_adapted(seed, "reward-free") for seed in SEEDS])
     privileged = np.array([_adapted(seed, "privileged") for seed in SEEDS])
