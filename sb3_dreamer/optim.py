@@ -111,14 +111,7 @@ class LaProp(torch.optim.Optimizer):
         grad = torch.cat([p.grad.reshape(-1) for p in params])
         if group["agc"] > 0.0:
             grads = list(grad.split(flat.sizes))
-            grad_norms = torch._foreach_norm(grads)
-            param_norms = torch._foreach_norm(params)
-            torch._foreach_clamp_min_(param_norms, group["agc_min_norm"])
-            torch._foreach_mul_(param_norms, group["agc"])
-            torch._foreach_add_(grad_norms, 1e-30)
-            factors = torch._foreach_div(param_norms, grad_norms)
-            torch._foreach_clamp_max_(factors, 1.0)
-            torch._foreach_mul_(grads, factors)
+            torch._foreach_mul_(grads, _clip_factors(group, grads, params))
         flat.step.add_(1.0)
         flat.nu.mul_(beta2).addcmul_(grad, grad, value=1.0 - beta2)
         denom = (flat.nu / (1.0 - torch.pow(beta2, flat.step))).sqrt_().add_(group["eps"])
@@ -138,15 +131,7 @@ class LaProp(torch.optim.Optimizer):
         beta1, beta2 = group["beta1"], group["beta2"]
 
         if group["agc"] > 0.0:
-            grad_norms = torch._foreach_norm(grads)
-            param_norms = torch._foreach_norm(params)
-            torch._foreach_clamp_min_(param_norms, group["agc_min_norm"])
-            torch._foreach_mul_(param_norms, group["agc"])
-            # factor = 1 / max(1, ||g|| / upper) = min(1, upper / ||g||)
-            torch._foreach_add_(grad_norms, 1e-30)
-            factors = torch._foreach_div(param_norms, grad_norms)
-            torch._foreach_clamp_max_(factors, 1.0)
-            grads = torch._foreach_mul(grads, factors)
+            grads = torch._foreach_mul(grads, _clip_factors(group, grads, params))
 
         torch._foreach_add_(steps, 1.0)
         torch._foreach_mul_(nus, beta2)
@@ -164,6 +149,19 @@ class LaProp(torch.optim.Optimizer):
             torch._foreach_clamp_max_(ramps, 1.0)
             torch._foreach_mul_(rates, ramps)
         torch._foreach_add_(params, torch._foreach_mul(mus, rates))
+
+
+def _clip_factors(group: dict, grads: list[torch.Tensor], params: list[torch.Tensor]) -> list[torch.Tensor]:
+    """Adaptive gradient clipping's factor per tensor: min(1, agc * max(min_norm, ||p||) / ||g||),
+    that is 1 / max(1, ||g|| / upper)."""
+    grad_norms = torch._foreach_norm(grads)
+    param_norms = torch._foreach_norm(params)
+    torch._foreach_clamp_min_(param_norms, group["agc_min_norm"])
+    torch._foreach_mul_(param_norms, group["agc"])
+    torch._foreach_add_(grad_norms, 1e-30)
+    factors = torch._foreach_div(param_norms, grad_norms)
+    torch._foreach_clamp_max_(factors, 1.0)
+    return factors
 
 
 def _bias_corrections(beta: float, steps: list[torch.Tensor]) -> list[torch.Tensor]:
