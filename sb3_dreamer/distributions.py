@@ -72,13 +72,18 @@ def unimix_logits(logits: torch.Tensor, unimix: float) -> torch.Tensor:
     return torch.log(probs)
 
 
+def gumbel(uniform: torch.Tensor) -> torch.Tensor:
+    """Gumbel noise -log(-log(u)) from uniform ``u`` in (0, 1] (clamped away from 0)."""
+    return -torch.log(-torch.log(uniform.clamp(1e-20, 1.0)))
+
+
 def sample_onehot(log_probs: torch.Tensor, uniform: torch.Tensor | None = None) -> torch.Tensor:
     """One-hot sample with straight-through gradients (Gumbel-max, no host sync); ``uniform``
     (the shape of ``log_probs``, in (0, 1]) is the noise, drawn here when None. Without autograd
     the straight-through terms are left out: they add nothing but rounding to the one-hot."""
     if uniform is None:
         uniform = torch.rand_like(log_probs)
-    index = torch.argmax(log_probs - torch.log(-torch.log(uniform.clamp(1e-20, 1.0))), -1)
+    index = torch.argmax(log_probs + gumbel(uniform), -1)
     hard = F.one_hot(index, log_probs.shape[-1]).to(log_probs.dtype)
     if not torch.is_grad_enabled():
         return hard

@@ -199,7 +199,7 @@ class ObserveScan(torch.autograd.Function):
         deter = torch.stack([o[0] for o in outputs])
         stoch = torch.stack([o[1] for o in outputs])
         logits = torch.stack(logits)
-        ctx.shape, ctx.steps, ctx.inputs, ctx.saved = shape, steps, inputs, saved
+        ctx.shape, ctx.steps, ctx.weights, ctx.inputs, ctx.saved = shape, steps, w, inputs, saved
         ctx.save_for_backward(keep, deter, logits, *params)
         return deter, stoch, logits
 
@@ -207,8 +207,7 @@ class ObserveScan(torch.autograd.Function):
     def backward(ctx, grad_deter: torch.Tensor | None, grad_stoch: torch.Tensor | None,
                  grad_logits: torch.Tensor | None):
         keep, deter, logits, *params = ctx.saved_tensors
-        shape, steps = ctx.shape, ctx.steps
-        w = scan_weights(tuple(params), deter.shape[-1], shape.blocks)
+        shape, steps, w = ctx.shape, ctx.steps, ctx.weights
         grad_deter = torch.zeros_like(deter) if grad_deter is None else grad_deter
         grad_stoch = torch.zeros_like(logits) if grad_stoch is None else grad_stoch
         grad_logits = torch.zeros_like(logits) if grad_logits is None else grad_logits

@@ -19,6 +19,7 @@ from sb3_dreamer.distributions import (
     bernoulli_nll,
     categorical_entropy,
     categorical_kl,
+    gumbel,
     mode_onehot,
     sample_onehot,
     symexp,
@@ -270,11 +271,11 @@ class RSSM(nn.Module):
         action_x = seq.action_in(SequenceModel.squash_action(prev_actions).transpose(0, 1) * keep)
         token_x = nn.functional.linear(tokens.transpose(0, 1), first.weight[:, size.deter:], first.bias)
         uniform = torch.rand(*tokens.shape[:2], size.stoch, size.classes, device=tokens.device, dtype=tokens.dtype)
-        gumbel = -torch.log(-torch.log(uniform.clamp_(1e-20, 1.0))).transpose(0, 1)
+        noise = gumbel(uniform).transpose(0, 1)
         shape = ScanShape(size.stoch, size.classes, size.blocks, seq.deter_in[1].eps, seq.hidden_norm.eps,
                           self.posterior.mlp[0][1].eps, self.unimix)
         deter, stoch, logits = ObserveScan.apply(shape, self.scan_steps, state.deter, state.stoch.flatten(-2), keep,
-                                                 action_x, token_x, gumbel, *self.scan_parameters())
+                                                 action_x, token_x, noise, *self.scan_parameters())
         latent_shape = (size.stoch, size.classes)
         return (Latent(deter.transpose(0, 1), stoch.transpose(0, 1).unflatten(-1, latent_shape)),
                 logits.transpose(0, 1).unflatten(-1, latent_shape))
