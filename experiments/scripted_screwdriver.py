@@ -24,6 +24,7 @@ from experiments.cli import non_negative_float, non_negative_int, positive_float
 from newton_tasks import get_task_class, make_vec_env
 from newton_tasks.degradation import MountMisalignment
 from newton_tasks.robots.arm import TOOL_LENGTH
+from newton_tasks.screw_thread import ScrewSpec
 
 SOCKET_DEPTH = 3.95e-3
 
@@ -71,7 +72,8 @@ class ScriptedScrewdriver:
         action_scale: the env's metres / radians per unit action.
         hover: height above the socket's mouth while aligning [m].
         preload: how far below the socket floor the TCP is commanded, pressing the bit in [m].
-        align_tolerance: horizontal error below which the descent starts [m].
+        align_tolerance: horizontal error below which the descent starts [m]; inside the socket's
+            2.1 mm lead-in, which centres the tip as it descends.
         abort_tolerance: horizontal error above which a descent is abandoned for a new alignment [m].
         max_step: largest command change per step, metres and radians; never more than one unit
             action (``action_scale``), so that the action sent is the step integrated here.
@@ -79,7 +81,7 @@ class ScriptedScrewdriver:
     """
 
     def __init__(self, action_scale: float = 0.1, hover: float = 0.01, preload: float = 0.002,
-                 align_tolerance: float = 5e-4, abort_tolerance: float = 2e-3,
+                 align_tolerance: float = 1.5e-3, abort_tolerance: float = 2.5e-3,
                  max_step: tuple[float, float] = (0.002, 0.03), bend: MountMisalignment | None = None):
         self.action_scale = action_scale
         self.hover = hover
@@ -127,11 +129,14 @@ class ScriptedScrewdriver:
         return np.clip(actions, -1.0, 1.0).astype(np.float32)
 
 
-def run(env, steps: int, action_noise: float = 0.0, seed: int = 0, bend: MountMisalignment | None = None) -> np.ndarray:
+def run(env, steps: int, action_noise: float = 0.0, seed: int = 0, bend: MountMisalignment | None = None,
+        align_tolerance: float = 1.5e-3) -> np.ndarray:
     """Run the scripted controller (told the tool's ``bend``, if given) for ``steps`` env steps from a
     reset, with Gaussian noise of std ``action_noise`` on its actions (normalised units); the final
-    progress per world."""
-    controller = ScriptedScrewdriver(action_scale=env.get_attr("action_scale")[0], bend=bend)
+    progress per world. A descent is abandoned 1 mm beyond ``align_tolerance``, and never within 2 mm."""
+    controller = ScriptedScrewdriver(action_scale=env.get_attr("action_scale")[0], bend=bend,
+                                     align_tolerance=align_tolerance,
+                                     abort_tolerance=max(2e-3, align_tolerance + 1e-3))
     rng = np.random.default_rng(seed)
     obs = env.reset()
     controller.reset(obs)
@@ -158,8 +163,14 @@ def main(argv: Sequence[str] | None = None) -> dict[str, np.ndarray]:
                         help="metres and radians per unit action (default: the task's)")
     parser.add_argument("--action-noise", type=non_negative_float, default=0.0,
                         help="std of Gaussian noise on the actions")
+    parser.add_argument("--lead-in", type=positive_float,
+                        help="the socket's lead-in [mm] (default: the task's 2 mm; 0.4 mm was the task's before)")
+    parser.add_argument("--align-tolerance", type=positive_float, default=1.5,
+                        help="horizontal error [mm] below which the controller descends")
     args = parser.parse_args(argv)
     options = {k: v for k, v in (("decimation", args.decimation), ("action_scale", args.action_scale)) if v is not None}
+    if args.lead_in is not None:
+        options["screw"] = ScrewSpec(lead_in=args.lead_in * 1e-3)
     results = {}
     bend = get_task_class("Screwdriving-v0").degradations["tool_misalignment"]
     for name, degradation, known in (("nominal", None, None), ("tool_misalignment", "tool_misalignment", None),
@@ -167,7 +178,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, np.ndarray]:
         env = make_vec_env("Screwdriving-v0", num_envs=args.worlds, device=args.device, degradation=degradation,
                            randomize=not args.no_randomize, seed=args.seed, **options)
         steps = round(args.seconds / env.control_dt)
-        results[name] = run(env, steps, args.action_noise, args.seed, known)
+        results[name] = run(env, steps, args.action_noise, args.seed, known, args.align_tolerance * 1e-3)
         env.close()
     print(f"scripted screwdriver, {args.worlds} worlds, {args.seconds:g} s, {options or 'task defaults'}, "
           f"action noise {args.action_noise:g}: final progress (1 = seated)")

@@ -15,8 +15,10 @@ Bit tip and socket (penalty contacts on the tool's real pose). The bit's tip is 
 TCP of the *physical* model (read from the bit body's pose in the Newton state, so a bent tool is
 seen here and nowhere else), with the bit's axis as its direction. Against the bolt it meets:
   * the hex socket (5.2 mm across flats, 3.95 mm deep) when it enters within the socket's mouth
-    (the 0.1 mm bit clearance plus a 0.4 mm lead-in chamfer) tilted less than the entry tilt: the
-    socket floor pushes it back axially and the walls centre it laterally; once inside it stays
+    (the 0.1 mm bit clearance plus a 2 mm lead-in) tilted less than the entry tilt: the socket
+    floor pushes it back axially, and the walls centre it laterally along a 45 deg lead-in cone
+    (the wall radius shrinks from the mouth to the clearance over the first ``lead_in`` of depth:
+    a chamfered socket or a tapered bit, which a point tip stands for); once inside it stays
     inside (``in_socket``) until it rises out, so the walls hold it however hard it is pushed;
   * otherwise the head's top face (13 mm head), or its side when that is the shallower penetration;
   * outside the head, the fixture plate that holds the nut (the "robot contact" of the rewards).
@@ -62,8 +64,9 @@ class ScrewSpec:
     socket_depth: float = 3.95e-3
     clearance: float = 0.1e-3
     """Radial clearance of the 5.0 mm bit in the 5.2 mm socket."""
-    lead_in: float = 0.4e-3
-    """Width of the socket's entry chamfer beyond the clearance."""
+    lead_in: float = 2.0e-3
+    """Radial width (and depth) of the 45 deg lead-in beyond the clearance: a tip that lands within
+    ``clearance + lead_in`` of the axis (inside the 2.6 mm half-width of the socket) slides in."""
     tilt_clearance: float = math.radians(3.0)
     tilt_falloff: float = math.radians(2.0)
     engage_depth: float = 1.0e-3
@@ -211,7 +214,8 @@ def screw_substep_kernel(
     in_socket[w] = wp.where(inside, 1, 0)
     if inside:
         force += wp.vec3(0.0, 0.0, spring(depth - spec.socket_depth, closing, k, c))
-        force -= outward * spring(r - spec.clearance, wp.dot(tip_vel, outward), k, c)
+        wall = wp.max(spec.clearance, mouth - depth)
+        force -= outward * spring(r - wall, wp.dot(tip_vel, outward), k, c)
         e = 1.0 - smooth_step(spec.clearance, mouth, r)
         e *= 1.0 - smooth_step(spec.tilt_clearance, spec.tilt_clearance + spec.tilt_falloff, tilt)
         e *= wp.clamp(depth / spec.engage_depth, 0.0, 1.0)

@@ -143,9 +143,9 @@ def random_env():
     env.close()
 
 
-def test_lateral_offset_beyond_clearance_does_not_turn(random_env):
-    """The controller aims 0, 0.05, 1 and 2 mm beside the socket (clearance 0.1 mm, lead-in to 0.5 mm)."""
-    offsets = np.array([[0.0, 0.0, 0.0], [0.0, 5e-5, 0.0], [1e-3, 0.0, 0.0], [0.0, -2e-3, 0.0]], dtype=np.float32)
+def test_lead_in_captures_a_near_miss_and_the_head_stops_a_wide_one(random_env):
+    """The controller aims 0, 1, 2.5 and 4 mm beside the socket (mouth: 0.1 mm clearance + 2 mm lead-in)."""
+    offsets = np.array([[0.0, 0.0, 0.0], [0.0, 1e-3, 0.0], [2.5e-3, 0.0, 0.0], [0.0, -4e-3, 0.0]], dtype=np.float32)
     controller = scripted.ScriptedScrewdriver(align_tolerance=2e-4, abort_tolerance=5e-3)
     obs = random_env.reset()
     controller.reset(obs)
