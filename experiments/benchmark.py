@@ -228,10 +228,15 @@ def check_checkout(path: str | os.PathLike, files: tuple[str, ...] = ("sb3_dream
 
 
 def revision(root: Path) -> str | None:
-    """The short git commit checked out at ``root`` (None outside git), to record what was measured."""
-    result = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True, check=False)
-    return result.stdout.strip() or None
+    """The short git commit checked out at ``root``, to record what was measured; None unless ``root``
+    is a checkout's top (a plain folder inside another checkout, e.g. a ``git archive``, is not that
+    checkout's commit)."""
+    result = subprocess.run(["git", "-C", str(root), "rev-parse", "--show-toplevel", "--short", "HEAD"],
+                            capture_output=True, text=True, check=False)
+    lines = result.stdout.split()
+    if len(lines) != 2 or Path(lines[0]).resolve() != Path(root).resolve():
+        return None
+    return lines[1]
 
 
 class Worker:

@@ -133,3 +133,10 @@ def test_learn_is_dispatched_to_its_own_options(tmp_path, capsys):
     with pytest.raises(SystemExit):
         benchmark.main(["--learn", "--baseline", str(tmp_path / "absent")])
     assert "--baseline" in capsys.readouterr().err
+
+
+def test_the_revision_is_the_checkouts_own_and_never_its_parents():
+    """A ``git archive`` of an old commit unpacked inside this checkout is not this checkout's HEAD."""
+    head = benchmark.revision(ROOT)
+    assert head and len(head) >= 7
+    assert benchmark.revision(ROOT / "sb3_dreamer") is None
