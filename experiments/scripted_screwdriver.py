@@ -16,6 +16,7 @@ commands the nominal TCP that puts the real tip over the socket with the real to
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -60,6 +61,10 @@ def clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
     """Scale rows of ``v`` down to at most ``limit`` in norm."""
     n = np.linalg.norm(v, axis=1, keepdims=True)
     return v * np.minimum(1.0, limit / np.maximum(n, 1e-12))
+
+
+EARLIER_SOCKET = ScrewSpec(lead_in=0.4e-3, tilt_clearance=math.radians(3.0), tilt_falloff=math.radians(2.0))
+"""The task's socket up to version 0.2.0: a 0.5 mm mouth (0.4 mm chamfer) and full grip only within 3 deg."""
 
 
 class ScriptedScrewdriver:
@@ -163,14 +168,14 @@ def main(argv: Sequence[str] | None = None) -> dict[str, np.ndarray]:
                         help="metres and radians per unit action (default: the task's)")
     parser.add_argument("--action-noise", type=non_negative_float, default=0.0,
                         help="std of Gaussian noise on the actions")
-    parser.add_argument("--lead-in", type=positive_float,
-                        help="the socket's lead-in [mm] (default: the task's 2 mm; 0.4 mm was the task's before)")
+    parser.add_argument("--earlier-socket", action="store_true",
+                        help="the socket before the lead-in and the ball-end allowance (EARLIER_SOCKET)")
     parser.add_argument("--align-tolerance", type=positive_float, default=1.5,
                         help="horizontal error [mm] below which the controller descends")
     args = parser.parse_args(argv)
     options = {k: v for k, v in (("decimation", args.decimation), ("action_scale", args.action_scale)) if v is not None}
-    if args.lead_in is not None:
-        options["screw"] = ScrewSpec(lead_in=args.lead_in * 1e-3)
+    if args.earlier_socket:
+        options["screw"] = EARLIER_SOCKET
     results = {}
     bend = get_task_class("Screwdriving-v0").degradations["tool_misalignment"]
     for name, degradation, known in (("nominal", None, None), ("tool_misalignment", "tool_misalignment", None),

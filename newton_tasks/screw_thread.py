@@ -26,8 +26,9 @@ Forces are springs (1e5 N/m) with damping on the tip's velocity, applied to the 
 ``body_f`` (force at the tip, as a wrench about the bit's centre of mass).
 
 Torque transfer. The engagement ``e`` in [0, 1] is the product of a lateral factor (1 within the
-0.1 mm clearance, falling smoothly to 0 at the mouth's edge), a tilt factor (1 below the tilt a hex
-bit can take in the socket, ~3 deg, falling to 0 two degrees later) and an insertion factor (rising
+0.1 mm clearance, falling smoothly to 0 at the mouth's edge), a tilt factor (1 below 5 deg, falling
+to 0 at 8 deg: a ball-end hex bit's allowance, where a straight bit in 0.1 mm of clearance takes
+~3 deg) and an insertion factor (rising
 from 0 to 1 over the first millimetre of insertion). The socket can carry ``e * grip_torque``. The
 bolt turns with the bit's rotation about the socket axis (the bit joint plus any rotation of the arm)
 when that capacity exceeds the thread friction ``running_torque * friction + thread_mu * 0.58 * d2 * F``
@@ -67,8 +68,10 @@ class ScrewSpec:
     lead_in: float = 2.0e-3
     """Radial width (and depth) of the 45 deg lead-in beyond the clearance: a tip that lands within
     ``clearance + lead_in`` of the axis (inside the 2.6 mm half-width of the socket) slides in."""
-    tilt_clearance: float = math.radians(3.0)
-    tilt_falloff: float = math.radians(2.0)
+    tilt_clearance: float = math.radians(5.0)
+    """Tilt of the bit from the socket's axis up to which it grips fully (a ball-end bit)."""
+    tilt_falloff: float = math.radians(3.0)
+    """Further tilt over which the grip falls to zero; past both the bit cannot enter."""
     engage_depth: float = 1.0e-3
     """Insertion at which the bit grips fully."""
     grip_torque: float = 8.0

@@ -34,8 +34,10 @@ def test_screwdriving_diagnosis_compares_the_actor_with_the_scripted_screwdriver
     gap, size, scripted = teacher_forced_gap(model, worlds=1)
     assert gap.shape == size.shape == (7,) and size[6] == 1.0  # the bit command is always +-1
     assert scripted.tolist() == [1.0]  # the scripted screwdriver seats the bolt while the agent watches
-    distance, progress = closed_loop(model, worlds=1, times=(0, 148))
+    distance, progress, placement = closed_loop(model, worlds=1, times=(0, 148))
     assert distance.shape == (2,) and (distance > 0.0).all() and progress.tolist() == [0.0]  # untrained
+    assert placement["offset"][0] ** 2 + placement["depth"][0] ** 2 <= distance[1] ** 2 * (1 + 1e-6)
+    assert 0.0 <= placement["tilt"][0] <= 90.0
     env.close()
 
 

@@ -165,8 +165,8 @@ def test_lead_in_captures_a_near_miss_and_the_head_stops_a_wide_one(random_env):
 
 
 def test_tilt_beyond_clearance_does_not_turn(random_env):
-    """The controller holds the tool 0, 2, 6 and 10 deg off the bolt axis (tilt clearance 3 deg, entry up to 5 deg)."""
-    tilts = np.radians([0.0, 2.0, 6.0, 10.0])
+    """The controller holds the tool 0, 6.5, 9 and 12 deg off the bolt axis (full grip to 5 deg, entry up to 8 deg)."""
+    tilts = np.radians([0.0, 6.5, 9.0, 12.0])
     controller = scripted.ScriptedScrewdriver()
     tilt_about_x = scripted.rotvec_to_matrix(np.stack([tilts, 0 * tilts, 0 * tilts], axis=1))
     controller.target_rot = tilt_about_x @ controller.target_rot
