@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pathlib
 
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 
 from experiments.protocol import Protocol
@@ -34,18 +35,20 @@ def load_for_adaptation(checkpoint: pathlib.Path, task: str, seed: int, device: 
     return model, env
 
 
-def evaluation_env(task: str, broken: bool, seed: int, device: str = "auto") -> VecEnv:
-    """The fresh evaluation world of ``seed`` (nominal physics): the same episodes for every agent."""
-    return make_env(task, broken=broken, num_envs=1, seed=seed + 1000, randomize=False,
+def evaluation_env(task: str, broken: bool, seed: int, device: str = "auto", worlds: int = 1) -> VecEnv:
+    """The fresh evaluation worlds of ``seed`` (nominal physics): the same episodes for every agent."""
+    return make_env(task, broken=broken, num_envs=worlds, seed=seed + 1000, randomize=False,
                     device=None if device == "auto" else device)
 
 
 def adapt(model: DreamerV3, env, protocol: Protocol, mode: str, minutes: float | None = None,
-          progress_bar: bool = False, freeze: str | None = None, policy_anchor: float = 0.0) -> ProgressCallback:
+          progress_bar: bool = False, freeze: str | None = None, policy_anchor: float = 0.0,
+          callbacks: list[BaseCallback] | None = None) -> ProgressCallback:
     """Run ``mode`` adaptation for ``minutes`` of interaction; returns the progress it recorded.
 
     ``freeze`` defaults to the protocol's for reward-free adaptation and ``"all"`` for privileged;
-    ``policy_anchor`` is ``reward_free_adapt``'s (0: none, as the paper).
+    ``policy_anchor`` is ``reward_free_adapt``'s (0: none, as the paper). ``callbacks`` run after
+    the progress recorder (e.g. a :class:`~sb3_dreamer.evaluation.PeriodicEvaluation`).
     """
     if mode not in MODES:
         raise ValueError(f"unknown adaptation mode {mode!r}; choose one of {MODES}")
@@ -54,6 +57,6 @@ def adapt(model: DreamerV3, env, protocol: Protocol, mode: str, minutes: float |
     progress = ProgressCallback()
     method(env, minutes=minutes or protocol.minutes, train_ratio=protocol.train_ratio, freeze=freeze,
            world_model_lr=protocol.world_model_lr, actor_critic_lr=protocol.actor_critic_lr,
-           action_noise=protocol.action_noise, policy_anchor=policy_anchor, callback=progress,
+           action_noise=protocol.action_noise, policy_anchor=policy_anchor, callback=[progress, *(callbacks or [])],
            progress_bar=progress_bar)
     return progress

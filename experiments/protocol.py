@@ -28,8 +28,11 @@ class Protocol:
     #: Weight of the KL from the pre-trained actor for the policy-anchored reward-free agent (ours;
     #: 10 kept the shipped traversal agent from collapsing, where every unanchored run lost half).
     policy_anchor: float = 10.0
-    seeds: tuple[int, ...] = (0, 1, 2)
-    curve_points: int = 12
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    #: Deterministic evaluations of each adapting agent: at the window's start, then ``eval_points``
+    #: evenly spaced times to its end, each on ``eval_episodes`` fresh worlds of the broken robot.
+    eval_points: int = 8
+    eval_episodes: int = 20
     task_config: dict[str, dict] = field(default_factory=dict)
     demonstrations: dict[str, int] = field(default_factory=dict)
     demonstration_noise: dict[str, float] = field(default_factory=dict)
@@ -77,15 +80,15 @@ QUICK = Protocol(
 #:     thrust commands rarely saturate (the setting PPO needed too, ``experiments/ppo_baseline.py``);
 #:     with the recipe's bound the craft tumbles away and the replay holds little tracking.
 #:   - compiled loops (``compile=True``), about 20% faster on the CPU after a minute of compiling.
-#: Adaptation, on one broken world: 10 minutes of interaction instead of 60, at ratio 128 instead
-#: of 2048 (with batch 8 x 32 that is one update per two env steps, 3 K updates, 3-5 minutes on
-#: one core, where the paper's 60 min at 2048 make two per step); the world model at 3e-5, a tenth
+#: Adaptation, on one broken world: the paper's 60 minutes of interaction, at ratio 128 instead
+#: of 2048 (with batch 8 x 32 that is one update per two env steps, 18 K updates at 10 Hz, about an
+#: hour of one core, where the paper's 60 min at 2048 make two per step); the world model at 3e-5, a tenth
 #: of the pre-training rate as in the paper (4e-6 against 4e-5); noise 0.02 as in the paper. The
 #: actor-critic adapts at 3e-5, a tenth of the protocol's pre-training rate and near the recipe's
 #: (the paper adapts at its pre-training rates): at 3e-4 the privileged traversal agent fell from
 #: 0.45 (zero-shot) to 0.16 within the first episode, and with 3e-5 it rose to 0.66 (seed 0,
 #: ``docs/results/paper_comparison.md``).
-#: A shorter window cannot show the paper's late decay (after 30-40 min).
+#: (The earlier comparison's 10-minute windows could not show the paper's late decay, after 30-40 min.)
 #: Traversal and screwdriving, two more departures (``task_config``, ``demonstrations``):
 #:   - the actor's std bounded to [0.05, 0.15] (traversal) and [0.001, 0.05] (screwdriving) instead
 #:     of [0.1, 0.4]: exploration noise forfeits both rewards. Gaussian noise on the scripted
@@ -121,12 +124,11 @@ CPU = Protocol(
                buffer_size=1_000_000, compile=True, config={"imag_last": 8, "actor_max_std": 0.4}),
     pretrain_envs=32,
     pretrain_steps=1_000_000,
-    minutes=10.0,
+    minutes=60.0,
     train_ratio=128.0,
     world_model_lr=3e-5,
     actor_critic_lr=3e-5,
     freeze="anchored",
-    seeds=(0, 1, 2),
     task_config={
         "PlanetaryTraversal-v0": {"actor_min_std": 0.05, "actor_max_std": 0.15},
         "Screwdriving-v0": {"actor_min_std": 0.001, "actor_max_std": 0.05, "scale_bc": 1.0},

@@ -7,7 +7,9 @@ reports one (the mean of the per-step progress, or for ``Screwdriving-v0`` its f
 mean of its per-step progress, or its return when the env reports no progress.
 :class:`ProgressCallback` records these scores while an agent learns or adapts,
 :func:`track_progress` while a fixed policy acts (the zero-shot agent), and
-:func:`evaluate_progress` scores a policy on fresh episodes.
+:func:`evaluate_progress` scores a policy on fresh episodes. :class:`PeriodicEvaluation` scores
+the deterministic policy on fresh episodes at evenly spaced times of a window while it adapts:
+curves that measure the policy, not the exploring episodes it happens to play.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import GymEnv
@@ -180,3 +183,72 @@ def evaluate_progress(
         if len(tracker.episodes) >= n_episodes:
             return tracker.scores()[:n_episodes]
     raise RuntimeError(f"only {len(tracker.episodes)} of {n_episodes} episodes finished in {max_steps} steps")
+
+
+@dataclass(frozen=True)
+class EvaluationPoint:
+    """The deterministic policy's scores on fresh episodes after ``steps`` env steps per world of a
+    window (``minutes`` of interaction)."""
+
+    steps: int
+    minutes: float
+    scores: tuple[float, ...]
+
+    @property
+    def mean(self) -> float:
+        return float(np.mean(self.scores))
+
+
+class PeriodicEvaluation(BaseCallback):
+    """SB3 callback that scores the deterministic policy on ``eval_env`` at ``points + 1`` evenly
+    spaced times of a window of ``total_steps`` env steps per world: before the first step, then
+    every ``total_steps / points`` steps, the last at the window's end.
+
+    Each evaluation plays ``n_episodes`` fresh episodes (:func:`evaluate_progress`; give
+    ``eval_env`` that many worlds to play them at once). It runs under a forked torch RNG, so the
+    adapting run draws the same random numbers with or without it. ``callback.points`` holds the
+    :class:`EvaluationPoint` records.
+
+    :param control_dt: seconds per env step of the training env; by default its ``control_dt``.
+    """
+
+    def __init__(self, eval_env: GymEnv, total_steps: int, points: int = 8, n_episodes: int = 20,
+                 control_dt: float | None = None, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if points < 1 or total_steps < points:
+            raise ValueError(f"need 1 <= points <= total_steps, got points={points}, total_steps={total_steps}")
+        if n_episodes < 1:
+            raise ValueError(f"n_episodes must be positive, got {n_episodes}")
+        self.eval_env = _as_vec_env(eval_env)
+        self.due = np.linspace(0, total_steps, points + 1).round().astype(int)
+        self.n_episodes = n_episodes
+        self._control_dt = control_dt
+        self.points: list[EvaluationPoint] = []
+        self._start = 0
+        self._dt = float("nan")
+
+    def _evaluate(self, steps: int) -> None:
+        devices = [self.model.device] if self.model.device.type == "cuda" else []
+        with torch.random.fork_rng(devices=devices):
+            scores = evaluate_progress(self.model, self.eval_env, self.n_episodes, deterministic=True)
+        point = EvaluationPoint(steps, steps * self._dt / 60.0, tuple(float(x) for x in scores))
+        self.points.append(point)
+        if self.verbose:
+            print(f"evaluation at step {steps:>8d} (minute {point.minutes:7.2f}): progress {point.mean:.3f}")
+
+    def _on_training_start(self) -> None:
+        env = self.training_env
+        self._dt = self._control_dt if self._control_dt is not None else (env_control_dt(env) or float("nan"))
+        self._start = self.num_timesteps
+        self.points = []
+        self._evaluate(0)
+
+    def _on_step(self) -> bool:
+        steps = (self.num_timesteps - self._start) // self.training_env.num_envs
+        if len(self.points) < len(self.due) and steps >= self.due[len(self.points)]:
+            self._evaluate(steps)
+        return True
+
+    def _on_training_end(self) -> None:
+        if len(self.points) < len(self.due):  # a window cut short: score where it stopped
+            self._evaluate((self.num_timesteps - self._start) // self.training_env.num_envs)

@@ -1,39 +1,44 @@
 """``experiments.reproduce_paper``: finished parts are kept and reported whichever run made them,
-recovery is scored against the privileged gain, each agent adapts with its own freeze and anchor,
-and its options are checked."""
+with intervals over seeds; recovery is scored against the privileged gain; each agent adapts with
+its own freeze and anchor and is evaluated on the protocol's schedule; its options are checked."""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from experiments import reproduce_paper as reproduce
 from experiments.adaptation import CHECKPOINTS
-from sb3_dreamer.evaluation import ProgressCallback, ProgressTracker
+from experiments.toy import PointReach
+from sb3_dreamer.evaluation import EvaluationPoint
 
 CHECKPOINT = CHECKPOINTS / "PointReach.zip"
 
 
-def test_reproduce_paper_keeps_finished_parts_and_scores_recovery(tmp_path, monkeypatch):
+def test_reproduce_paper_keeps_finished_parts_and_reports_intervals(tmp_path):
     calls = []
 
     def make() -> dict:
         calls.append(1)
-        return {"minutes": [1.0], "progress": [0.5], "final": [0.5, 0.7]}
+        return {"format": reproduce.PART_FORMAT, "minutes": [1.0], "progress": [0.5], "final": [0.5, 0.7]}
 
     part = tmp_path / "parts" / "Task_agent_seed0.json"
     first = reproduce.cached(part, make)
     assert reproduce.cached(part, make) == first and len(calls) == 1, "a finished part must not run again"
 
-    final = {"zero-shot": {0: 0.2, 1: 0.4, 2: 0.3, 3: 0.5}, "privileged": {0: 0.6, 1: 0.8, 3: 0.52},
-             "reward-free": {0: 0.4, 1: 0.4, 3: 0.3}}
-    fractions = reproduce.recovery(final, "reward-free")  # seed 2 unfinished; on seed 3 the failure barely hurts
-    assert fractions.keys() == {0, 1, 3} and fractions[0] == pytest.approx(0.5) and fractions[1] == pytest.approx(0.0)
-    assert np.isnan(fractions[3])
-    results = {agent: {s: {"final": [v]} for s, v in by_seed.items()} for agent, by_seed in final.items()}
+    final = {"zero-shot": {s: 0.2 + 0.01 * s for s in range(5)}}
+    final["privileged"] = {s: v + 0.4 for s, v in final["zero-shot"].items()}
+    final["reward-free"] = {s: v + 0.2 for s, v in final["zero-shot"].items() if s != 2}  # seed 2 unfinished
+    results = {agent: {s: {"minutes": [0.0, 30.0, 60.0], "progress": [0.1, v + 0.1, v], "final": [v]}
+                       for s, v in by_seed.items()} for agent, by_seed in final.items()}
     lines = "\n".join(reproduce.summarize("OrbitalNavigation-v0", results))
-    assert "recovery of reward-free, \"dynamics\" (paper): 0.25 of the privileged gain" in lines
-    assert "| zero-shot | 4 | 0.350 +- 0.112 |" in lines
+    assert "| zero-shot | 5 | 0.220 [" in lines
+    assert '| reward-free, "dynamics" (paper) | 0.200 [0.200, 0.200] | separable |' in lines
+    assert '| reward-free, "dynamics" (paper) | 0.500 [' in lines  # the recovery fraction
+    assert '| reward-free, "dynamics" (paper) | 3 | 0.530 (30.0) | 0.430 | 0.100 |' in lines  # peak, then decay
+    noisy = {**results, "privileged": {s: {"minutes": [0.0, 60.0], "progress": [0.2, 0.2],
+                                           "final": [0.2 + (0.3 if s % 2 else -0.3)]} for s in range(5)}}
+    assert "undefined (the privileged gain's interval includes zero)" in "\n".join(
+        reproduce.summarize("OrbitalNavigation-v0", noisy))
 
 
 @pytest.mark.parametrize("agent, freeze, anchor", [("reward-free", "dynamics", 0.0),
@@ -47,20 +52,26 @@ def test_reproduce_paper_agents_adapt_with_their_freeze_and_anchor(agent, freeze
     protocol = reproduce.PROTOCOLS["quick"]
     calls = []
 
-    def fake_adapt(model, env, protocol_, mode, freeze=None, policy_anchor=0.0):
+    def fake_adapt(model, env, protocol_, mode, freeze=None, policy_anchor=0.0, callbacks=()):
         calls.append((mode, freeze, policy_anchor))
-        progress = ProgressCallback()
-        progress.tracker = ProgressTracker(1, 0.1)
-        return progress
+        (evaluation,) = callbacks
+        evaluation.points = [EvaluationPoint(0, 0.0, (0.1, 0.3)), EvaluationPoint(600, 1.0, (0.5, 0.5))]
 
-    monkeypatch.setattr(reproduce, "load_for_adaptation", lambda *args: (None, None))
+    monkeypatch.setattr(reproduce, "load_for_adaptation", lambda *args: (None, PointReach()))
     monkeypatch.setattr(reproduce, "adapt", fake_adapt)
-    monkeypatch.setattr(reproduce, "evaluation_env", lambda *args: None)
-    monkeypatch.setattr(reproduce, "evaluate_progress", lambda model, env, episodes: np.full(episodes, 0.5))
     result = reproduce.run_agent(protocol, "PointReach", CHECKPOINT, 0, agent, "cpu", 2)
     mode = "privileged" if agent == "privileged" else "reward-free"
     assert calls == [(mode, freeze, anchor)] and protocol.policy_anchor == 10.0
-    assert result["final"] == [0.5, 0.5]
+    assert result["final"] == [0.5, 0.5] and result["progress"] == [pytest.approx(0.2), 0.5]
+
+
+def test_periodic_evaluations_are_on_fresh_worlds_of_the_broken_robot_on_the_protocols_schedule():
+    protocol = reproduce.PROTOCOLS["quick"]
+    evaluation = reproduce.periodic_evaluation(protocol, "PointReach", PointReach(), 0, "cpu", 20)
+    assert evaluation.eval_env.num_envs == 20 and len(evaluation.due) == protocol.eval_points + 1
+    assert evaluation.due[-1] == round(protocol.minutes * 60 / PointReach().control_dt)
+    assert protocol.eval_points >= 8 and protocol.eval_episodes >= 20
+    assert reproduce.PROTOCOLS["cpu"].minutes == 60.0 and len(reproduce.PROTOCOLS["cpu"].seeds) >= 5
 
 
 def test_reproduce_paper_reports_every_finished_part_whichever_run_made_it(tmp_path, monkeypatch, capsys):
@@ -68,7 +79,8 @@ def test_reproduce_paper_reports_every_finished_part_whichever_run_made_it(tmp_p
     its own), and seeds sort numerically."""
     with pytest.raises(SystemExit, match="no finished parts"):
         reproduce.main(["--preset", "quick", "--out", str(tmp_path), "--report"])
-    part = {"minutes": [0.5, 1.0], "progress": [0.4, 0.6], "final": [0.5, 0.7], "wall_s": 1.0}
+    part = {"format": reproduce.PART_FORMAT, "minutes": [0.5, 1.0], "progress": [0.4, 0.6], "final": [0.5, 0.7],
+            "wall_s": 1.0}
     for name in ("PointReach_nominal_seed0", "PointReach_reward-free_seed10", "PointReach_reward-free_seed2",
                  "PointReach_reward-free-anchored_seed0", "OrbitalNavigation-v0_zero-shot_seed1"):
         reproduce.cached(tmp_path / "parts" / f"{name}.json", lambda: part)
@@ -80,6 +92,9 @@ def test_reproduce_paper_reports_every_finished_part_whichever_run_made_it(tmp_p
     summary = (tmp_path / "summary.csv").read_text()
     assert "OrbitalNavigation-v0,zero-shot,1" in summary and "PointReach,reward-free,10" in summary
     assert (tmp_path / "progress_OrbitalNavigation-v0.png").exists()
+    reproduce.cached(tmp_path / "parts" / "PointReach_zero-shot_seed0.json", lambda: {"final": [0.5]})
+    with pytest.raises(SystemExit, match="before the periodic evaluations"):
+        reproduce.finished_parts(tmp_path)
 
 
 def test_reproduce_paper_has_help(capsys):

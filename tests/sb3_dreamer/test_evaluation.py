@@ -1,5 +1,6 @@
 """Progress tracking, as the paper's protocol scores adaptation (``sb3_dreamer.evaluation``): the
-tracker's scores, and a fixed policy evaluated on fresh episodes and tracked while it acts."""
+tracker's scores, a fixed policy evaluated on fresh episodes and tracked while it acts, and the
+periodic evaluation of an adapting policy."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ import pytest
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from experiments.toy import PointReach
-from sb3_dreamer.evaluation import ProgressTracker, evaluate_progress, track_progress
+from sb3_dreamer import DreamerV3
+from sb3_dreamer.evaluation import PeriodicEvaluation, ProgressTracker, evaluate_progress, track_progress
 
 
 def test_tracker_scores_mean_progress_or_return():
@@ -53,3 +55,29 @@ def test_evaluate_and_track_a_fixed_policy():
     assert tracker.episodes[-1].minutes == pytest.approx(0.1)
     # Targets are seen world by world at each episode start; the last two starts follow the last episodes.
     np.testing.assert_allclose(tracker.scores(), np.exp(-np.abs(policy.targets[:6])), rtol=1e-6)
+
+
+def test_periodic_evaluation_scores_the_policy_on_schedule_and_leaves_the_run_as_it_was(trained_model, tmp_path):
+    trained_model.save(tmp_path / "agent.zip")
+
+    def adapted(callback):
+        model = DreamerV3.load(tmp_path / "agent.zip", env=PointReach(), compile=False)
+        model.set_random_seed(0)
+        env = DummyVecEnv([PointReach])
+        env.seed(0)
+        model.reward_free_adapt(env, steps=120, train_ratio=64.0, callback=callback)
+        return np.concatenate([p.detach().numpy().ravel() for p in model.policy.parameters()])
+
+    evaluation = PeriodicEvaluation(DummyVecEnv([PointReach] * 4), total_steps=120, points=4, n_episodes=4)
+    with_evaluation = adapted(evaluation)
+    assert [p.steps for p in evaluation.points] == [0, 30, 60, 90, 120]
+    assert evaluation.points[-1].minutes == pytest.approx(120 * PointReach().control_dt / 60)
+    assert all(len(p.scores) == 4 and 0.0 <= p.mean <= 1.0 for p in evaluation.points)
+    np.testing.assert_array_equal(with_evaluation, adapted(None))  # its episodes draw no training noise
+
+
+def test_periodic_evaluation_refuses_a_schedule_it_cannot_keep():
+    with pytest.raises(ValueError, match="points"):
+        PeriodicEvaluation(PointReach(), total_steps=3, points=8)
+    with pytest.raises(ValueError, match="n_episodes"):
+        PeriodicEvaluation(PointReach(), total_steps=100, n_episodes=0)
