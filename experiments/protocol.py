@@ -93,17 +93,18 @@ QUICK = Protocol(
 #:   - the actor's std bounded to [0.05, 0.15] (traversal) and [0.001, 0.05] (screwdriving) instead
 #:     of [0.1, 0.4]: exploration noise forfeits both rewards. Gaussian noise on the scripted
 #:     rover's actions takes its reward from 0.87 a step to 0.61 at std 0.2 and 0.31 at 0.36 (a
-#:     parked rover earns 0.64). The scripted screwdriver, whose tip must stay inside a 0.5 mm
-#:     alignment window, seats 0.98 of the bolt travel in the examples' envs (10 Hz, 1 cm per
-#:     unit action), 0.97 under noise of std 0.001 and 0.13 under 0.01 (8 worlds, ``python
+#:     parked rover earns 0.64). The scripted screwdriver, whose tip had to stay inside the 0.5 mm
+#:     mouth of the socket of then (``scripted_screwdriver.EARLIER_SOCKET``), seated 0.98 of the
+#:     bolt travel in the examples' envs (10 Hz, 1 cm per unit action), 0.97 under noise of std
+#:     0.001 and 0.13 under 0.01 (8 worlds, ``python
 #:     -m experiments.scripted_screwdriver --seconds 15 --decimation 50 --action-scale 0.01
-#:     --action-noise 0.01 --worlds 8 --seed 12345``).
+#:     --action-noise 0.01 --worlds 8 --seed 12345 --earlier-socket --align-tolerance 0.5``).
 #:   - the first 48 K env steps are the scripted controller's (``experiments/task_baselines.py``;
 #:     traversal's and orbital navigation's with noise 0.05, which costs them nothing), trained on
 #:     at the usual ratio: the replay then holds states a competent policy reaches, which an agent
 #:     exploring from scratch reached in none of the tasks within 260 K steps (traversal parks:
 #:     SRB's reward pays a parked rover 73% of the scripted return; screwdriving earns nothing
-#:     until the tip is inside a socket 1 mm wide; on the pose-tracking orbital task, progress
+#:     until the tip is inside the socket (then 1 mm wide); on the pose-tracking orbital task, progress
 #:     stayed at 0.001-0.010 for 408 K steps, ``docs/tasks/orbital_navigation.md``).
 #:     On traversal the actor never copies them: it learns in imagination as usual, from replay
 #:     states that include theirs. The cost: the agent is not learned from scratch, as the paper's.

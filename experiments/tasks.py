@@ -73,7 +73,7 @@ class ScaledReward(VecEnvWrapper):
 
 #: Task name -> observation key -> ``(start, stop, factor)`` spans the agent sees multiplied.
 #: Screwdriving's socket and seat offsets are metres that matter at the millimetre (the tip must
-#: stay in a 0.5 mm window; the bolt travels 3.75 mm) beside tool forces of several newtons, so
+#: land within 2.1 mm of the socket's axis; the bolt travels 3.75 mm) beside tool forces of several newtons, so
 #: the reconstruction loss (MSE on symlog inputs) barely notices a millimetre: the TCP->socket
 #: position is shown in centimetres and the bolt->seated position in millimetres.
 OBSERVATION_SCALES: dict[str, dict[str, tuple[tuple[int, int, float], ...]]] = {
