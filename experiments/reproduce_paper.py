@@ -146,8 +146,10 @@ def nominal_scores(checkpoint: pathlib.Path, task: str, seed: int, device: str, 
 
 
 def upper_bound(protocol: Protocol, task: str, seed: int, device: str, episodes: int, out: pathlib.Path) -> dict:
-    """An agent pre-trained on the broken robot with the whole pre-training budget, checkpointed in
-    ``out/upper_bound/<task>`` (a killed run resumes there), scored on the broken robot."""
+    """An agent pre-trained on the broken robot with the whole pre-training budget and the
+    protocol's demonstrations (the scripted controller, which is not told the failure),
+    checkpointed in ``out/upper_bound/<task>`` (a killed run resumes there), scored on the broken
+    robot."""
     run = RunFolder(out / "upper_bound" / task)
     model = pretrain(protocol, task, protocol.pretrain_steps, protocol.pretrain_envs, seed, broken=True,
                      device=device, run=run, checkpoint_every=max(protocol.pretrain_steps // 40, 1),

@@ -4,6 +4,7 @@ its own freeze and anchor and is evaluated on the protocol's schedule; its optio
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from experiments import reproduce_paper as reproduce
@@ -108,3 +109,24 @@ def test_reproduce_paper_refuses_non_positive_episodes(capsys):
     with pytest.raises(SystemExit):
         reproduce.main(["--episodes", "0"])
     assert "--episodes: must be a positive integer, got 0" in capsys.readouterr().err
+
+
+def test_the_upper_bound_is_pre_trained_on_the_broken_robot_once_per_task_and_resumes(tmp_path, monkeypatch):
+    calls = []
+
+    class Trained:
+        num_timesteps = 3000
+
+    def fake_pretrain(protocol, task, steps, envs, seed, **kwargs):
+        calls.append((task, steps, seed, kwargs["broken"], kwargs["resume_run"], kwargs["run"].folder))
+        return Trained()
+
+    monkeypatch.setattr(reproduce, "pretrain", fake_pretrain)
+    monkeypatch.setattr(reproduce, "evaluation_env", lambda *args, **kwargs: None)
+    monkeypatch.setattr(reproduce, "evaluate_progress", lambda model, env, episodes: np.full(episodes, 0.9))
+    monkeypatch.setattr(reproduce, "nominal_scores", lambda *args: {"format": reproduce.PART_FORMAT, "final": [0.8]})
+    reproduce.main(["--preset", "quick", "--agents", "upper-bound", "--seeds", "3", "4", "--out", str(tmp_path)])
+    protocol = reproduce.PROTOCOLS["quick"]
+    assert calls == [("PointReach", protocol.pretrain_steps, 3, True, True, tmp_path / "upper_bound" / "PointReach")]
+    part = tmp_path / "parts" / "PointReach_upper-bound_seed3.json"
+    assert part.exists() and not (tmp_path / "parts" / "PointReach_upper-bound_seed4.json").exists()
