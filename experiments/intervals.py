@@ -32,7 +32,8 @@ class Interval:
         return bool(np.isfinite(self.mean))
 
     def excludes_zero(self) -> bool:
-        return self.defined and (self.low > 0.0 or self.high < 0.0)
+        """Whether the interval lies off zero; never for one seed, which has no spread to judge by."""
+        return self.defined and self.n >= 2 and (self.low > 0.0 or self.high < 0.0)
 
     def overlaps(self, other: Interval) -> bool:
         return self.low <= other.high and other.low <= self.high
@@ -40,6 +41,8 @@ class Interval:
     def __str__(self) -> str:
         if not self.defined:
             return "undefined"
+        if self.n == 1:
+            return f"{self.mean:.3f} (one seed)"
         return f"{self.mean:.3f} [{self.low:.3f}, {self.high:.3f}]"
 
 

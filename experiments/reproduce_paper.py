@@ -44,6 +44,7 @@ import argparse
 import csv
 import json
 import pathlib
+import platform
 import time
 from collections.abc import Callable
 from functools import partial
@@ -53,6 +54,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+import torch
+from stable_baselines3.common.utils import get_device
 
 from experiments import intervals
 from experiments.adaptation import CHECKPOINTS, adapt, adaptation_env, evaluation_env, load_for_adaptation
@@ -159,13 +162,34 @@ def upper_bound(protocol: Protocol, task: str, seed: int, device: str, episodes:
             "env_steps": int(model.num_timesteps)}
 
 
-def cached(path: pathlib.Path, make: Callable[[], dict]) -> dict:
-    """The result stored at ``path``, or ``make()``'s with its wall time, stored there atomically first."""
+def device_name(device: str) -> str:
+    """The processor a part runs on, as its ``device`` field names it: ``cuda (NVIDIA H100 80GB
+    HBM3)`` or ``cpu (AMD EPYC)``, so that parts pooled from several machines say where each ran."""
+    resolved = get_device(device)
+    if resolved.type == "cuda":
+        return f"cuda ({torch.cuda.get_device_name(resolved)})"
+    return f"cpu ({cpu_model()})"
+
+
+def cpu_model() -> str:
+    """The CPU's model name from ``/proc/cpuinfo`` where there is one, else the architecture."""
+    try:
+        lines = pathlib.Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        lines = []
+    names = [line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")]
+    return names[0] if names else platform.machine()
+
+
+def cached(path: pathlib.Path, make: Callable[[], dict], device: str) -> dict:
+    """The result stored at ``path``, or ``make()``'s with its wall time and :func:`device_name`,
+    stored there atomically first."""
     if path.exists():
         return json.loads(path.read_text())
     start = time.perf_counter()
     result = make()
     result["wall_s"] = round(time.perf_counter() - start, 1)
+    result["device"] = device_name(device)
     with atomic_write(path) as f:
         f.write(json.dumps(result).encode())
     return result
@@ -177,31 +201,65 @@ def end_of_window(results: dict[str, dict[int, dict]]) -> dict[str, dict[int, fl
             for agent, by_seed in results.items()}
 
 
+def devices(by_seed: dict[int, dict]) -> str:
+    """Which processors ran an agent's seeds, e.g. ``cuda (NVIDIA H100 80GB HBM3): 0-3; cpu (AMD EPYC): 4``."""
+    seeds: dict[str, list[int]] = {}
+    for seed, result in sorted(by_seed.items()):
+        seeds.setdefault(result.get("device") or "not recorded", []).append(seed)
+    return "; ".join(f"{name}: {', '.join(map(str, ids))}" for name, ids in seeds.items())
+
+
+def gains_over_time(results: dict[str, dict[int, dict]], zero_shot: dict[int, float], agents: list[str]) -> list[str]:
+    """Markdown table: each adapting agent's gain over zero-shot at every evaluation of the window,
+    paired by seed (mean [95% interval]); bold where the interval excludes zero."""
+    minutes = next(iter(results[agents[0]].values()))["minutes"]
+    lines = ["gain over zero-shot at each evaluation (minutes of interaction; **bold**: separable from zero):", "",
+             "| agent | " + " | ".join(f"{m:.1f}" for m in minutes[1:]) + " |",
+             "|---|" + "---:|" * (len(minutes) - 1)]
+    for agent in agents:
+        cells = []
+        for i in range(1, len(minutes)):
+            scores = {"zero-shot": zero_shot, agent: {s: r["progress"][i] for s, r in results[agent].items()}}
+            gain = intervals.gain_interval(scores, agent)
+            shown = f"{gain.mean:+.2f} (one seed)" if gain.n == 1 else \
+                f"{gain.mean:+.2f} [{gain.low:+.2f}, {gain.high:+.2f}]"
+            cells.append(f"**{shown}**" if gain.excludes_zero() else shown)
+        lines.append(f"| {LABELS[agent]} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def summarize(task: str, results: dict[str, dict[int, dict]]) -> list[str]:
     """Markdown lines: each agent's end-of-window progress (mean with its 95% bootstrap interval
     over seeds), its gain over zero-shot, the reward-free recovery, and where each adapting seed
     peaked and ended."""
     final = end_of_window(results)
     lines = [f"{task} ({DEGRADATIONS[task]}), end of the window (mean [95% interval] over seeds):", "",
-             "| agent | seeds | progress | per seed |", "|---|---:|---:|---|"]
+             "| agent | seeds | progress | per seed | ran on |", "|---|---:|---:|---|---|"]
     for agent, by_seed in final.items():
         per_seed = " / ".join(f"{v:.3f}" for v in by_seed.values())
         lines.append(f"| {LABELS[agent]} | {len(by_seed)} | {intervals.mean_interval(list(by_seed.values()))} "
-                     f"| {per_seed} |")
+                     f"| {per_seed} | {devices(results[agent])} |")
     adapting = [a for a in final if a not in (*LEVELS, "zero-shot")]
     if "zero-shot" in final and adapting:
         lines += ["", "| agent | gain over zero-shot | |", "|---|---:|---|"]
         for agent in adapting:
             gain = intervals.gain_interval(final, agent)
-            verdict = "separable" if gain.excludes_zero() else "not separable"
+            verdict = "separable" if gain.excludes_zero() else ("one seed" if gain.n == 1 else "not separable")
             lines.append(f"| {LABELS[agent]} | {gain} | {verdict} |")
     if {"zero-shot", "privileged"} <= final.keys() and any(m in final for m in REWARD_FREE):
         lines += ["", "| agent | recovery: gain / privileged gain |", "|---|---:|"]
         for method in (m for m in REWARD_FREE if m in final):
             fraction = intervals.recovery_interval(final, method)
-            shown = str(fraction) if fraction.defined else "undefined (the privileged gain's interval includes zero)"
+            if fraction.defined:
+                shown = str(fraction)
+            elif len(intervals.paired(final, method, "zero-shot", "privileged")[0]) < 2:
+                shown = "undefined (fewer than two seeds)"
+            else:
+                shown = "undefined (the privileged gain's interval includes zero)"
             lines.append(f"| {LABELS[method]} | {shown} |")
     decaying = [a for a in adapting if a in ADAPTING]
+    if "zero-shot" in final and decaying:
+        lines += ["", *gains_over_time(results, final["zero-shot"], decaying)]
     if decaying:
         lines += ["", "| agent | seed | peak (minute) | end | peak - end |", "|---|---:|---:|---:|---:|"]
         for agent in decaying:
@@ -249,7 +307,8 @@ def write_csvs(out: pathlib.Path, results: dict[str, dict[str, dict[int, dict]]]
                            for t, p in zip(r.get("minutes", []), r.get("progress", []))]
                 finals.append({"task": task, "agent": agent, "seed": seed, "episodes": len(r["final"]),
                                "progress": round(float(np.mean(r["final"])), 4),
-                               "std": round(float(np.std(r["final"])), 4), "wall_s": r["wall_s"]})
+                               "std": round(float(np.std(r["final"])), 4), "wall_s": r["wall_s"],
+                               "device": r.get("device", "")})
     for name, rows in (("progress.csv", curves), ("summary.csv", finals)):
         if not rows:
             continue
@@ -316,7 +375,7 @@ def main(argv: list[str] | None = None) -> None:
                     make = partial(upper_bound, protocol, task, seed, args.device, episodes, out)
                 else:
                     make = partial(run_agent, protocol, task, checkpoint, seed, agent, args.device, episodes)
-                result = cached(out / "parts" / f"{task}_{agent}_seed{seed}.json", make)
+                result = cached(out / "parts" / f"{task}_{agent}_seed{seed}.json", make, args.device)
                 print(f"  {task} seed {seed} {agent:<21} end of window {np.mean(result['final']):.3f}"
                       f"  ({result['wall_s']:.0f} s)", flush=True)
     results = finished_parts(out)

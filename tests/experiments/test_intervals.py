@@ -18,6 +18,7 @@ def test_a_mean_interval_holds_the_mean_and_narrows_with_more_seeds():
     assert a.mean == pytest.approx(few.mean())
     one = intervals.mean_interval([0.3])
     assert (one.mean, one.low, one.high, one.n) == (0.3, 0.3, 0.3, 1)
+    assert not one.excludes_zero() and str(one) == "0.300 (one seed)", "one seed separates nothing"
     with pytest.raises(ValueError, match="finite"):
         intervals.mean_interval([0.1, float("nan")])
 

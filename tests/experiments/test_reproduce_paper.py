@@ -23,19 +23,29 @@ def test_reproduce_paper_keeps_finished_parts_and_reports_intervals(tmp_path):
         return {"format": reproduce.PART_FORMAT, "minutes": [1.0], "progress": [0.5], "final": [0.5, 0.7]}
 
     part = tmp_path / "parts" / "Task_agent_seed0.json"
-    first = reproduce.cached(part, make)
-    assert reproduce.cached(part, make) == first and len(calls) == 1, "a finished part must not run again"
+    first = reproduce.cached(part, make, "cpu")
+    assert reproduce.cached(part, make, "cpu") == first and len(calls) == 1, "a finished part must not run again"
+    assert first["device"].startswith("cpu (") and first["device"] != "cpu ()", "a part says where it ran"
 
     final = {"zero-shot": {s: 0.2 + 0.01 * s for s in range(5)}}
     final["privileged"] = {s: v + 0.4 for s, v in final["zero-shot"].items()}
     final["reward-free"] = {s: v + 0.2 for s, v in final["zero-shot"].items() if s != 2}  # seed 2 unfinished
-    results = {agent: {s: {"minutes": [0.0, 30.0, 60.0], "progress": [0.1, v + 0.1, v], "final": [v]}
+    results = {agent: {s: {"minutes": [0.0, 30.0, 60.0], "progress": [0.1, v + 0.1, v], "final": [v],
+                           "device": "cuda (H100)" if s < 3 else "cpu (EPYC)"}
                        for s, v in by_seed.items()} for agent, by_seed in final.items()}
     lines = "\n".join(reproduce.summarize("OrbitalNavigation-v0", results))
     assert "| zero-shot | 5 | 0.220 [" in lines
+    assert "| cuda (H100): 0, 1, 2; cpu (EPYC): 3, 4 |" in lines, "the table says which processor ran each seed"
     assert '| reward-free, "dynamics" (paper) | 0.200 [0.200, 0.200] | separable |' in lines
     assert '| reward-free, "dynamics" (paper) | 0.500 [' in lines  # the recovery fraction
     assert '| reward-free, "dynamics" (paper) | 3 | 0.530 (30.0) | 0.430 | 0.100 |' in lines  # peak, then decay
+    assert '| reward-free, "dynamics" (paper) | **+0.30 [+0.30, +0.30]** | **+0.20 [+0.20, +0.20]** |' in lines, \
+        "the gain over zero-shot at each evaluation"
+    single = "\n".join(reproduce.summarize("OrbitalNavigation-v0", {**results, "reward-free-anchored": {
+        0: {"minutes": [0.0, 30.0, 60.0], "progress": [0.1, 0.9, 0.9], "final": [0.9]}}}))
+    assert '| reward-free, "anchored" (ours) | 0.700 (one seed) | one seed |' in single, "one seed separates nothing"
+    assert '| reward-free, "anchored" (ours) | +0.70 (one seed) | +0.70 (one seed) |' in single
+    assert '| reward-free, "anchored" (ours) | undefined (fewer than two seeds) |' in single
     noisy = {**results, "privileged": {s: {"minutes": [0.0, 60.0], "progress": [0.2, 0.2],
                                            "final": [0.2 + (0.3 if s % 2 else -0.3)]} for s in range(5)}}
     assert "undefined (the privileged gain's interval includes zero)" in "\n".join(
@@ -84,7 +94,7 @@ def test_reproduce_paper_reports_every_finished_part_whichever_run_made_it(tmp_p
             "wall_s": 1.0}
     for name in ("PointReach_nominal_seed0", "PointReach_reward-free_seed10", "PointReach_reward-free_seed2",
                  "PointReach_reward-free-anchored_seed0", "OrbitalNavigation-v0_zero-shot_seed1"):
-        reproduce.cached(tmp_path / "parts" / f"{name}.json", lambda: part)
+        reproduce.cached(tmp_path / "parts" / f"{name}.json", lambda: part, "cpu")
     results = reproduce.finished_parts(tmp_path)
     assert set(results) == {"OrbitalNavigation-v0", "PointReach"}
     assert list(results["PointReach"]) == ["nominal", "reward-free", "reward-free-anchored"]
@@ -93,7 +103,7 @@ def test_reproduce_paper_reports_every_finished_part_whichever_run_made_it(tmp_p
     summary = (tmp_path / "summary.csv").read_text()
     assert "OrbitalNavigation-v0,zero-shot,1" in summary and "PointReach,reward-free,10" in summary
     assert (tmp_path / "progress_OrbitalNavigation-v0.png").exists()
-    reproduce.cached(tmp_path / "parts" / "PointReach_zero-shot_seed0.json", lambda: {"final": [0.5]})
+    reproduce.cached(tmp_path / "parts" / "PointReach_zero-shot_seed0.json", lambda: {"final": [0.5]}, "cpu")
     with pytest.raises(SystemExit, match="before the periodic evaluations"):
         reproduce.finished_parts(tmp_path)
 
