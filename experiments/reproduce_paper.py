@@ -381,11 +381,17 @@ def main(argv: list[str] | None = None) -> None:
     results = finished_parts(out)
     if not results:
         raise SystemExit(f"no finished parts in {out / 'parts'}")
+    report = []
     for task, by_agent in results.items():
         plot(task, by_agent, protocol.minutes, out / f"progress_{task}.png")
+        report += [f"## {task}", "", *summarize(task, by_agent), "", f"![{task}](progress_{task}.png)", ""]
         print("\n".join(summarize(task, by_agent)) + "\n", flush=True)
     write_csvs(out, results)
-    print(f"wrote {out / 'progress.csv'}, {out / 'summary.csv'} and the progress_<task>.png plots")
+    with atomic_write(out / "report.md") as f:
+        f.write("\n".join([f"# The comparison's tables ({args.preset} protocol)", "",
+                            f"Made by `python -m experiments.reproduce_paper --preset {args.preset} --out {out} --report` "
+                            "from the finished parts in `parts/`.", "", *report]).encode())
+    print(f"wrote {out / 'report.md'}, {out / 'progress.csv'}, {out / 'summary.csv'} and the progress_<task>.png plots")
 
 
 if __name__ == "__main__":

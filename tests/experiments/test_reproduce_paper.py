@@ -103,6 +103,8 @@ def test_reproduce_paper_reports_every_finished_part_whichever_run_made_it(tmp_p
     summary = (tmp_path / "summary.csv").read_text()
     assert "OrbitalNavigation-v0,zero-shot,1" in summary and "PointReach,reward-free,10" in summary
     assert (tmp_path / "progress_OrbitalNavigation-v0.png").exists()
+    report = (tmp_path / "report.md").read_text()
+    assert "## PointReach" in report and "| zero-shot | 1 |" in report and "--report" in report
     reproduce.cached(tmp_path / "parts" / "PointReach_zero-shot_seed0.json", lambda: {"final": [0.5]}, "cpu")
     with pytest.raises(SystemExit, match="before the periodic evaluations"):
         reproduce.finished_parts(tmp_path)
