@@ -74,9 +74,12 @@ from sb3_dreamer.files import atomic_write
 ADAPTING = {"privileged": ("privileged", "all", False), "reward-free": ("reward-free", "dynamics", False),
             "reward-free-anchored": ("reward-free", "anchored", False),
             "reward-free-policy-anchor": ("reward-free", "dynamics", True),
-            "reward-free-anchored-policy-anchor": ("reward-free", "anchored", True)}
+            "reward-free-anchored-policy-anchor": ("reward-free", "anchored", True),
+            # A control: the world model stays as pre-trained and only the actor-critic retrains in
+            # imagination, which separates the dynamics' drift from the retraining on the frozen heads.
+            "reward-free-frozen-world-model": ("reward-free", "none", False)}
 AGENTS = ("zero-shot", "privileged", "reward-free", "reward-free-anchored", "reward-free-policy-anchor",
-          "reward-free-anchored-policy-anchor", "from-scratch", "upper-bound")
+          "reward-free-anchored-policy-anchor", "reward-free-frozen-world-model", "from-scratch", "upper-bound")
 #: The reward-free agents, whose recovery is reported.
 REWARD_FREE = tuple(agent for agent, (mode, _, _) in ADAPTING.items() if mode == "reward-free")
 #: Agents scored at the end of pre-training rather than over a window.
@@ -85,11 +88,12 @@ LABELS = {"zero-shot": "zero-shot", "privileged": "privileged (rewards, all trai
           "reward-free": 'reward-free, "dynamics" (paper)', "reward-free-anchored": 'reward-free, "anchored" (ours)',
           "reward-free-policy-anchor": 'reward-free, "dynamics" + policy anchor (ours)',
           "reward-free-anchored-policy-anchor": 'reward-free, "anchored" + policy anchor (ours)',
+          "reward-free-frozen-world-model": 'reward-free, world model frozen (control, "none")',
           "from-scratch": "from scratch, same budget", "upper-bound": "upper bound (pre-trained on the broken robot)",
           "nominal": "pre-trained, nominal robot"}
 COLORS = {"zero-shot": "tab:red", "privileged": "tab:blue", "reward-free": "tab:green",
           "reward-free-anchored": "tab:olive", "reward-free-policy-anchor": "tab:purple",
-          "reward-free-anchored-policy-anchor": "tab:brown",
+          "reward-free-anchored-policy-anchor": "tab:brown", "reward-free-frozen-world-model": "tab:pink",
           "from-scratch": "tab:gray", "upper-bound": "tab:cyan", "nominal": "black"}
 #: Parts written before the evaluations replaced the training episodes' curves have no ``format``.
 PART_FORMAT = 2
@@ -388,9 +392,9 @@ def main(argv: list[str] | None = None) -> None:
         print("\n".join(summarize(task, by_agent)) + "\n", flush=True)
     write_csvs(out, results)
     with atomic_write(out / "report.md") as f:
+        command = f"python -m experiments.reproduce_paper --preset {args.preset} --out {out} --report"
         f.write("\n".join([f"# The comparison's tables ({args.preset} protocol)", "",
-                            f"Made by `python -m experiments.reproduce_paper --preset {args.preset} --out {out} --report` "
-                            "from the finished parts in `parts/`.", "", *report]).encode())
+                            f"Made by `{command}` from the finished parts in `parts/`.", "", *report]).encode())
     print(f"wrote {out / 'report.md'}, {out / 'progress.csv'}, {out / 'summary.csv'} and the progress_<task>.png plots")
 
 

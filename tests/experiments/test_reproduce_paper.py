@@ -56,6 +56,7 @@ def test_reproduce_paper_keeps_finished_parts_and_reports_intervals(tmp_path):
                                                     ("reward-free-anchored", "anchored", 0.0),
                                                     ("reward-free-policy-anchor", "dynamics", 10.0),
                                                     ("reward-free-anchored-policy-anchor", "anchored", 10.0),
+                                                    ("reward-free-frozen-world-model", "none", 0.0),
                                                     ("privileged", "all", 0.0)])
 def test_reproduce_paper_agents_adapt_with_their_freeze_and_anchor(agent, freeze, anchor, monkeypatch):
     """Each adapting agent of the comparison reaches ``adapt`` with its own freeze, and only the
