@@ -15,7 +15,7 @@ import csv
 import io
 import pathlib
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import matplotlib
 
@@ -26,7 +26,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_dreamer.evaluation import ProgressTracker
+from sb3_dreamer.evaluation import EvaluationPoint, ProgressTracker
 from sb3_dreamer.files import atomic_write
 
 COLUMNS = ("env_steps", "updates", "wall_s", "eval_return", "eval_progress", "train_return", "train_progress")
@@ -191,6 +191,31 @@ def plot_adaptation(path: pathlib.Path, episodes, references: Mapping[str, np.nd
         ax.axhline(values.mean(), color=color, ls="--", label=name)
     ax.set(xlabel="interaction time after the failure [min]", ylabel="task progress", xlim=(0, minutes),
            ylim=(0, 1), title=title)
+    ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def plot_evaluations(path: pathlib.Path, curves: Mapping[str, Sequence[EvaluationPoint]],
+                     levels: Mapping[str, float], minutes: float, title: str) -> None:
+    """Each adapting agent's evaluations against interaction time (mean, with a band of one
+    standard error over the episodes), with the reference levels as dashed lines: the quickstart's
+    figure."""
+    fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
+    for (name, points), color in zip(curves.items(), ("tab:green", "tab:blue", "tab:purple")):
+        t = np.array([p.minutes for p in points])
+        scores = [np.asarray(p.scores, dtype=float) for p in points]
+        mean = np.array([s.mean() for s in scores])
+        error = np.array([s.std() / np.sqrt(s.size) for s in scores])
+        ax.plot(t, mean, marker="o", color=color, lw=2, label=name)
+        ax.fill_between(t, mean - error, mean + error, color=color, alpha=0.2, lw=0)
+    for (name, level), color in zip(levels.items(), ("black", "tab:red")):
+        ax.axhline(level, color=color, ls="--", lw=1, label=f"{name} ({level:.2f})")
+    ax.set(xlabel="interaction time after the failure [min]", ylabel="progress, deterministic policy",
+           xlim=(0, minutes), ylim=(0, 1))
+    ax.set_title(f"{title}; bands: 1 s.e. over episodes", fontsize=9)
+    ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     fig.savefig(path)

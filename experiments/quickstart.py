@@ -2,7 +2,7 @@
 
     python -m experiments.quickstart --task PointReach      # the toy, with its shipped agent
     python -m experiments.quickstart --task PointReach --from-scratch   # pre-train the toy first (~5 min)
-    python -m experiments.quickstart                        # the shipped orbital agent, as examples/quickstart.py
+    python -m experiments.quickstart                        # the shipped orbital agent, 3 minutes
 
 Scores the pre-trained agent on the nominal and on the broken robot (for orbital navigation the
 thrusters 0-2 fail; for the toy its motor is reversed), adapts it reward-free with the protocol's
@@ -11,7 +11,8 @@ the KL of new transitions plus their reconstruction through the frozen decoder; 
 retrains in imagination on the frozen reward head), scores it again, prints a table and saves a
 plot of progress against interaction time. The window is short (``QUICK_MINUTES``) so that the whole
 run takes a few minutes on a 2-core CPU; ``python -m experiments.reproduce_paper`` runs the full
-protocol. ``examples/quickstart.py`` is the same run on orbital navigation, with the library calls
+protocol. ``examples/quickstart.py``, the user-facing one, runs the comparison's reward-free agent
+(the paper's freeze) beside the privileged one on orbital navigation, with the library calls
 written out.
 """
 

@@ -1,52 +1,46 @@
-"""``examples/quickstart.py``: its options, its adaptation settings (the ``cpu`` protocol's, written
-out in the script: they must not drift from ``experiments.protocol.CPU``), and a short run."""
+"""``examples/quickstart.py``: its adaptation settings (the ``cpu`` protocol's and the comparison's
+agents, written out in the script: they must not drift from ``experiments``), its options, and a
+short run of both agents that writes the table and the figure."""
 
 from __future__ import annotations
 
 import ast
 import inspect
+import subprocess
+import sys
 
 import pytest
 
 from experiments.protocol import CPU
-from sb3_dreamer import DreamerV3
-from tests.example_scripts import load_example
+from experiments.reproduce_paper import ADAPTING
+from tests.example_scripts import EXAMPLES, load_example
 
 quickstart = load_example("quickstart")
 
 
-def _reward_free_adapt_keywords() -> dict[str, object]:
-    """The literal keyword arguments of the quickstart's one ``reward_free_adapt(...)`` call."""
+def _freeze_of(method: str) -> str:
+    """The literal ``freeze`` of the quickstart's one ``model.<method>(...)`` call."""
     calls = [node for node in ast.walk(ast.parse(inspect.getsource(quickstart)))
-             if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
-             and node.func.attr == "reward_free_adapt"]
-    assert len(calls) == 1, "the quickstart makes one reward_free_adapt call"
-    literals = {}
-    for keyword in calls[0].keywords:
-        try:
-            literals[keyword.arg] = ast.literal_eval(keyword.value)
-        except ValueError:
-            pass  # the env, minutes and callback are names
-    return literals
+             if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == method]
+    assert len(calls) == 1, f"the quickstart makes one {method} call"
+    return next(ast.literal_eval(k.value) for k in calls[0].keywords if k.arg == "freeze")
 
 
-def test_quickstart_adapts_with_the_cpu_protocols_settings():
-    keywords = _reward_free_adapt_keywords()
-    settings = {"train_ratio": CPU.train_ratio, "freeze": CPU.freeze, "world_model_lr": CPU.world_model_lr,
-                "actor_critic_lr": CPU.actor_critic_lr, "action_noise": CPU.action_noise}
-    assert {name: keywords.get(name) for name in settings} == settings
-    assert keywords["progress_bar"] is True
-    # No policy anchor, as experiments.adaptation.adapt (the protocol's reward-free agent): the default.
-    assert "policy_anchor" not in keywords
-    assert inspect.signature(DreamerV3.reward_free_adapt).parameters["policy_anchor"].default == 0.0
-    assert quickstart.QUICK_MINUTES == 3.0 and quickstart.CHECKPOINT.exists()
+def test_quickstart_adapts_as_the_comparisons_agents_with_the_cpu_protocols_settings():
+    assert quickstart.TRAIN_RATIO == CPU.train_ratio and quickstart.ACTION_NOISE == CPU.action_noise
+    assert quickstart.LEARNING_RATE == CPU.world_model_lr == CPU.actor_critic_lr
+    assert _freeze_of("reward_free_adapt") == ADAPTING["reward-free"][1] == "dynamics", "the paper's freeze"
+    assert _freeze_of("adapt") == ADAPTING["privileged"][1]
+    # The window ends at the comparison's first evaluation, where it measured the reward-free gain.
+    assert quickstart.QUICK_MINUTES == CPU.minutes / CPU.eval_points and quickstart.CHECKPOINT.exists()
 
 
 def test_quickstart_has_help(capsys):
     with pytest.raises(SystemExit) as exit_:
         quickstart.main(["--help"])
     assert exit_.value.code == 0
-    assert "--minutes" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "--minutes" in out and "--no-privileged" in out
 
 
 def test_quickstart_refuses_non_positive_episodes_and_a_missing_agent(tmp_path, capsys):
@@ -56,3 +50,14 @@ def test_quickstart_refuses_non_positive_episodes_and_a_missing_agent(tmp_path, 
     with pytest.raises(SystemExit):
         quickstart.main(["--checkpoint", str(tmp_path / "none.zip")])
     assert "no pre-trained agent at" in capsys.readouterr().err
+
+
+def test_quickstart_runs_both_agents_and_writes_the_table_and_the_figure(tmp_path):
+    figure = tmp_path / "quickstart.png"
+    run = subprocess.run([sys.executable, str(EXAMPLES / "quickstart.py"), "--minutes", "0.05", "--episodes", "2",
+                          "--plot", str(figure)], capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    for row in ("pre-trained, nominal robot", "zero-shot, broken robot", "reward-free, the paper's freeze, 0.05 min",
+                "privileged (rewards, all trainable), 0.05 min"):
+        assert row in run.stdout, run.stdout[-2000:]
+    assert figure.stat().st_size > 1000
