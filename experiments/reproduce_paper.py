@@ -206,7 +206,7 @@ def end_of_window(results: dict[str, dict[int, dict]]) -> dict[str, dict[int, fl
 
 
 def devices(by_seed: dict[int, dict]) -> str:
-    """Which processors ran an agent's seeds, e.g. ``cuda (NVIDIA H100 80GB HBM3): 0-3; cpu (AMD EPYC): 4``."""
+    """Which processors ran an agent's seeds, e.g. ``cuda (NVIDIA H100 80GB HBM3): 0, 1; cpu (AMD EPYC): 2``."""
     seeds: dict[str, list[int]] = {}
     for seed, result in sorted(by_seed.items()):
         seeds.setdefault(result.get("device") or "not recorded", []).append(seed)
@@ -388,8 +388,9 @@ def main(argv: list[str] | None = None) -> None:
     report = []
     for task, by_agent in results.items():
         plot(task, by_agent, protocol.minutes, out / f"progress_{task}.png")
-        report += [f"## {task}", "", *summarize(task, by_agent), "", f"![{task}](progress_{task}.png)", ""]
-        print("\n".join(summarize(task, by_agent)) + "\n", flush=True)
+        tables = summarize(task, by_agent)
+        report += [f"## {task}", "", *tables, "", f"![{task}](progress_{task}.png)", ""]
+        print("\n".join(tables) + "\n", flush=True)
     write_csvs(out, results)
     with atomic_write(out / "report.md") as f:
         command = f"python -m experiments.reproduce_paper --preset {args.preset} --out {out} --report"
